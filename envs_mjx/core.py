@@ -1,0 +1,128 @@
+"""The goal-env protocol and the task registry.
+
+A task is a :class:`GoalEnv`, i.e. a ``brax.envs.base.Env`` whose ``State.obs`` is the dict
+``{"observation", "achieved_goal", "desired_goal"}`` (Gymnasium's GoalEnv convention) and
+``State.done`` marks a real termination (never a time limit: episodes are cut at
+``episode_length`` by the training loop, and such cuts are bootstrapped).
+
+Besides ``reset(key)`` / ``step(state, action)`` every task provides pure, vmappable functions:
+
+* ``compute_reward(achieved_goal, desired_goal)``: the sparse reward 0 / −1 of thesis 4.2.2;
+* ``goal_achieved(achieved_goal, desired_goal)``: the threshold test δ_d behind that reward;
+* ``subgoals(state)``: the abstract demonstration, the chain of I subgoals (thesis 4.2.3),
+  shape ``(I, goal_size)``; the last one is the final goal;
+* ``final_goal(state)``: the desired goal of the task.
+
+HER only needs the first two on stored data, so relabelling never touches the simulator.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+from brax.envs.base import Env, State
+
+__all__ = ["GoalEnv", "State", "make", "names", "default_config", "register"]
+
+
+class GoalEnv(Env, abc.ABC):
+    """Goal-conditioned task. Subclasses set the class attributes below from their config."""
+
+    #: size of ``obs["observation"]``
+    obs_size: int
+    #: size of ``obs["achieved_goal"]`` and ``obs["desired_goal"]``
+    goal_size: int
+    #: number I of subgoals in the abstract demonstration (the last is the final goal)
+    num_subgoals: int
+    #: control steps per episode T
+    episode_length: int
+    #: number of discrete actions, or 0 for a continuous action space of ``action_size`` dims
+    num_actions: int
+    #: Euclidean distance under which a goal counts as achieved
+    distance_threshold: float
+
+    def __init__(self, config: Any):
+        self.config = config
+
+    # --- brax Env API -------------------------------------------------------------------------
+    @property
+    def observation_size(self) -> dict[str, int]:
+        return {"observation": self.obs_size, "achieved_goal": self.goal_size,
+                "desired_goal": self.goal_size}
+
+    @property
+    def discrete(self) -> bool:
+        return self.num_actions > 0
+
+    # --- goal functions ----------------------------------------------------------------------
+    def goal_achieved(self, achieved_goal: jax.Array, desired_goal: jax.Array) -> jax.Array:
+        d = jnp.linalg.norm(achieved_goal - desired_goal, axis=-1)
+        return d <= self.distance_threshold
+
+    def compute_reward(self, achieved_goal: jax.Array, desired_goal: jax.Array) -> jax.Array:
+        """Sparse reward of thesis 4.2.2: 0 when the goal is achieved, −1 otherwise."""
+        return self.goal_achieved(achieved_goal, desired_goal).astype(jnp.float32) - 1.0
+
+    @abc.abstractmethod
+    def subgoals(self, state: State) -> jax.Array:
+        """The abstract demonstration for this state, shape ``(num_subgoals, goal_size)``."""
+
+    def final_goal(self, state: State) -> jax.Array:
+        return state.obs["desired_goal"]
+
+    def oracle_solvable(self, state: State) -> jax.Array | None:
+        """Whether an optimal controller reaches the final goal within ``episode_length`` steps
+        from this (reset) state; ``None`` when the task has no such oracle."""
+        return None
+
+
+# --- registry ---------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class _Entry:
+    env_cls: Callable[[Any], GoalEnv]
+    default_config: Callable[[], Any]
+
+
+_REGISTRY: dict[str, _Entry] = {}
+
+
+def register(name: str, env_cls: Callable[[Any], GoalEnv], default_config: Callable[[], Any]):
+    """Register a task; ``default_config()`` must return a fresh frozen dataclass."""
+    if name in _REGISTRY:
+        raise ValueError(f"task {name!r} is already registered")
+    _REGISTRY[name] = _Entry(env_cls, default_config)
+
+
+def names() -> list[str]:
+    """All registered task names, sorted."""
+    return sorted(_REGISTRY)
+
+
+def _entry(name: str) -> _Entry:
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown task {name!r}; valid tasks: {', '.join(names())}")
+    return _REGISTRY[name]
+
+
+def default_config(name: str) -> Any:
+    """A fresh copy of the task's default config."""
+    return _entry(name).default_config()
+
+
+def make(name: str, **overrides: Any) -> GoalEnv:
+    """Build task ``name``; ``overrides`` replace fields of its default config.
+
+    Raises ``ValueError`` naming the valid choices for an unknown task or field.
+    """
+    entry = _entry(name)
+    cfg = entry.default_config()
+    fields = [f.name for f in dataclasses.fields(cfg)]
+    unknown = sorted(set(overrides) - set(fields))
+    if unknown:
+        raise ValueError(f"unknown override(s) {', '.join(unknown)} for task {name!r}; "
+                         f"valid fields: {', '.join(fields)}")
+    return entry.env_cls(dataclasses.replace(cfg, **overrides))

@@ -1,0 +1,106 @@
+"""Run directories: config, metrics (JSONL), checkpoints, learning-curve figures.
+
+A run directory holds ``config.json`` (everything needed to rebuild the run), ``metrics.jsonl``
+(one line per epoch; per-member values are lists in member order) and ``checkpoint.msgpack``
+(the whole vmapped :class:`~mjxa2.loop.TrainState`, written atomically with
+``flax.serialization``: parameters, optimiser, normaliser, replay buffer, success estimates,
+RNG — so a resumed run continues bit for bit).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+from flax import serialization
+
+CONFIG, METRICS, CHECKPOINT = "config.json", "metrics.jsonl", "checkpoint.msgpack"
+
+
+def to_jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: to_jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [to_jsonable(v) for v in x]
+    if isinstance(x, (np.ndarray, jax.Array)):
+        return to_jsonable(np.asarray(x).tolist())
+    if isinstance(x, (np.floating, float)):
+        return round(float(x), 6)
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def save_config(run_dir: Path, config: dict) -> None:
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / CONFIG).write_text(json.dumps(to_jsonable(config), indent=2) + "\n")
+
+
+def load_config(run_dir: Path) -> dict:
+    return json.loads((Path(run_dir) / CONFIG).read_text())
+
+
+def append_metrics(run_dir: Path, row: dict) -> None:
+    with open(run_dir / METRICS, "a") as f:
+        f.write(json.dumps(to_jsonable(row)) + "\n")
+
+
+def load_metrics(run_dir: Path) -> list[dict]:
+    path = Path(run_dir) / METRICS
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def truncate_metrics(run_dir: Path, epochs: int) -> None:
+    """Keep the first ``epochs`` lines (those the checkpoint has seen)."""
+    rows = [r for r in load_metrics(run_dir) if r["epoch"] <= epochs]
+    (run_dir / METRICS).write_text("".join(json.dumps(r) + "\n" for r in rows))
+
+
+def save_checkpoint(run_dir: Path, state: Any) -> None:
+    data = serialization.to_bytes(jax.device_get(state))
+    tmp = run_dir / (CHECKPOINT + ".tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, run_dir / CHECKPOINT)
+
+
+def has_checkpoint(run_dir: Path) -> bool:
+    return (Path(run_dir) / CHECKPOINT).exists()
+
+
+def load_checkpoint(run_dir: Path, template: Any) -> Any:
+    return serialization.from_bytes(template, (Path(run_dir) / CHECKPOINT).read_bytes())
+
+
+def plot_curves(curves: list[dict], path: Path, title: str | None = None) -> None:
+    """Mean ± std over seeds of test success per epoch, one line per curve
+    (thesis Fig. 4.9 style). Each curve: ``label``, ``epochs[N]``, ``success[N, seeds]``,
+    optional ``cap`` (a dashed line at the step-limit cap)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for c in curves:
+        s = np.asarray(c["success"], float)
+        mean, std = s.mean(axis=1), s.std(axis=1)
+        (line,) = ax.plot(c["epochs"], mean, label=c["label"])
+        ax.fill_between(c["epochs"], mean - std, mean + std, alpha=0.2, color=line.get_color())
+    caps = [c["cap"] for c in curves if c.get("cap") is not None]
+    if caps:
+        ax.axhline(float(np.mean(caps)), ls="--", color="grey", lw=1, label="step-limit cap")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("test success rate")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    if title:
+        ax.set_title(title)
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)

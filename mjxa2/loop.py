@@ -1,0 +1,214 @@
+"""The A2 training loop (thesis Algorithm 1) as pure, jittable, vmappable functions.
+
+One epoch = ``lax.scan`` over cycles, then the evaluation. One cycle = the cycle's M2 episodes
+rolled out as M2 parallel envs (``lax.scan`` over T steps), their trajectory rows inserted in
+the replay buffer, then the gradient steps (``lax.scan``). Everything a run needs to continue
+(networks, optimiser, normaliser, buffer, success estimates, RNG) is in :class:`TrainState`, and
+the plain-number hyper-parameters of :class:`HParams` are leaves of it, so ``jax.vmap`` over a
+leading axis runs seeds × grid values as one program.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from envs_mjx.core import GoalEnv
+from mjxa2 import a2, explore, replay
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    """Schedule and replay settings (thesis 4.3.1; original-code-notes.md)."""
+
+    variant: str = "adae"
+    """vanilla (no demonstrations, no AE) | ad (abstract demonstrations) | adae (both)"""
+    cycles: int = 50
+    """cycles per epoch M1"""
+    episodes: int = 16
+    """episodes per cycle M2, rolled out as parallel envs"""
+    updates_per_cycle: int = 640
+    """gradient steps after each cycle (the authors' code: 40 per episode = 640)"""
+    batch_size: int = 128
+    """mini-batch size"""
+    buffer_capacity: int = 1_000_000
+    """replay capacity in transitions"""
+    her_strategy: str = "future"
+    """future | final | episode | random"""
+    her_k: int = 4
+    """relabelled goals per transition: relabel probability 1 − 1/(1+k)"""
+    test_episodes: int = 30
+    """evaluation episodes per subgoal (the last subgoal is the final goal)"""
+    success_average: str = "polyak"
+    """polyak (Eq. 4.7) | mean (the latest evaluation alone)"""
+    extrapolate: bool = True
+    """trajectory extrapolation (thesis 4.2.3)"""
+
+
+@struct.dataclass
+class HParams:
+    """Plain-number hyper-parameters: one value per seed/grid member."""
+    eta: jax.Array
+    tau_s: jax.Array
+    lr: jax.Array
+
+
+@struct.dataclass
+class TrainState:
+    agent: Any
+    buffer: replay.Buffer
+    success: jax.Array     # (I,) Polyak-averaged per-subgoal success S (Eq. 4.7)
+    hp: HParams
+    key: jax.Array
+    env_steps: jax.Array   # () int32 training env steps so far
+    epoch: jax.Array       # () int32 finished epochs
+
+
+class Rollout(NamedTuple):
+    obs: jax.Array            # (E, T+1, obs)
+    achieved_goal: jax.Array  # (E, T+1, g)
+    action: jax.Array         # (E, T[, A])
+    goal: jax.Array           # (E, T, g) desired goal given at each step
+    goal_idx: jax.Array       # (E, T) subgoal index at each step
+    length: jax.Array         # (E,) valid steps
+    terminal: jax.Array       # (E,) ended by a real termination
+    reached: jax.Array        # (E,) the goal in force was achieved at some step
+    reached_final: jax.Array  # (E,) the final goal was achieved at some step
+    first_state: Any          # env states after reset
+
+
+def _where_tree(mask, new, old):
+    def pick(n, o):
+        m = mask.reshape(mask.shape + (1,) * (n.ndim - mask.ndim))
+        return jnp.where(m, n, o)
+    return jax.tree.map(pick, new, old)
+
+
+def make_rollout(env: GoalEnv, agent):
+    """``rollout(agent_state, key, demo[E], first_idx[E], eps_fn)``: E parallel episodes of T
+    steps; ``eps_fn(t) -> (I, …)`` gives the exploration parameters per subgoal at step t
+    (``None``: the deterministic test policy). Envs that terminate are frozen."""
+    T, I = env.episode_length, env.num_subgoals
+    reset, step = jax.vmap(env.reset), jax.vmap(env.step)
+    subgoals = jax.vmap(env.subgoals)
+
+    def rollout(agent_state, key, demo, first_idx, eps_fn=None):
+        E = demo.shape[0]
+        k_reset, k_act = jax.random.split(key)
+        state0 = reset(jax.random.split(k_reset, E))
+        rows = jnp.arange(E)
+
+        def body(carry, xs):
+            state, idx, active, reached, reached_final = carry
+            t, k = xs
+            sg = subgoals(state)
+            goal = sg[rows, idx]
+            eps = 0.0 if eps_fn is None else eps_fn(t)[idx]
+            action = agent.act(agent_state, state.obs["observation"], goal, k, eps)
+            nxt = step(state, action)
+            ag = nxt.obs["achieved_goal"]
+            hit = env.goal_achieved(ag, goal) & active
+            hit_final = env.goal_achieved(ag, sg[:, I - 1]) & active
+            out = (state.obs["observation"], state.obs["achieved_goal"], action, goal, idx, active)
+            new_idx = a2.advance_subgoal(idx, hit, demo, I)
+            nxt = _where_tree(active, nxt, state)
+            active_next = active & ~(nxt.done > 0)
+            return (nxt, new_idx, active_next, reached | hit, reached_final | hit_final), out
+
+        init = (state0, first_idx, jnp.ones(E, bool), jnp.zeros(E, bool), jnp.zeros(E, bool))
+        (last, _, active, reached, reached_final), out = jax.lax.scan(
+            body, init, (jnp.arange(T), jax.random.split(k_act, T)))
+        obs, ag, action, goal, idx, act_mask = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), out)
+        obs = jnp.concatenate([obs, last.obs["observation"][:, None]], axis=1)
+        ag = jnp.concatenate([ag, last.obs["achieved_goal"][:, None]], axis=1)
+        length = jnp.sum(act_mask, axis=1).astype(jnp.int32)
+        return Rollout(obs, ag, action, goal, idx, length, ~active, reached, reached_final, state0)
+
+    return rollout
+
+
+def make_train(env: GoalEnv, agent, cfg: RunConfig):
+    """Pure ``init(key, hp) -> TrainState`` and ``train_epoch(ts) -> (ts, metrics)`` for one
+    member; vmap both over seeds/grid (see :func:`vmapped`)."""
+    if cfg.variant not in a2.VARIANTS:
+        raise ValueError(f"unknown variant {cfg.variant!r}; valid: {', '.join(a2.VARIANTS)}")
+    T, I, E = env.episode_length, env.num_subgoals, cfg.episodes
+    demos, adaptive = a2.uses_demos(cfg.variant), a2.uses_adaptive_exploration(cfg.variant)
+    rollout = make_rollout(env, agent)
+    discrete = env.discrete
+    rows_fn = jax.vmap(lambda i, g, n: a2.episode_rows(i, g, n, I, cfg.extrapolate))
+
+    def init(key: jax.Array, hp: HParams) -> TrainState:
+        k_agent, key = jax.random.split(key)
+        buffer = replay.init(cfg.buffer_capacity, T, env.obs_size, env.goal_size, I,
+                             () if discrete else (env.action_size,),
+                             jnp.int32 if discrete else jnp.float32)
+        return TrainState(agent=agent.init(k_agent, hp.lr), buffer=buffer,
+                          success=jnp.zeros(I, jnp.float32), hp=hp, key=key,
+                          env_steps=jnp.int32(0), epoch=jnp.int32(0))
+
+    def cycle(ts: TrainState, _):
+        key, k_roll, k_upd = jax.random.split(ts.key, 3)
+        demo = a2.demo_mask(E, ts.hp.eta) if demos else jnp.zeros(E, bool)
+        eps_fn = lambda t: agent.exploration(ts.success, ts.env_steps + t * E, adaptive)
+        ro = rollout(ts.agent, k_roll, demo, a2.initial_subgoal(demo, I), eps_fn)
+        start, end, goal, n_rows = rows_fn(ro.goal_idx, ro.goal, ro.length)
+        buffer = replay.insert(ts.buffer, replay.Episodes(
+            ro.obs, ro.achieved_goal, ro.action, ro.length, ro.terminal,
+            start, end, goal, n_rows))
+        seen = jnp.arange(T + 1)[None, :] <= ro.length[:, None]
+        agent_state = agent.observe(ts.agent, ro.obs, ro.achieved_goal, seen)
+
+        def update(st, k):
+            batch = replay.sample(buffer, k, cfg.batch_size, env.compute_reward,
+                                  cfg.her_strategy, cfg.her_k)
+            return agent.update(st, batch)
+
+        agent_state, m = jax.lax.scan(update, agent_state,
+                                      jax.random.split(k_upd, cfg.updates_per_cycle))
+        ts = ts.replace(agent=agent_state, buffer=buffer, key=key,
+                        env_steps=ts.env_steps + jnp.sum(ro.length))
+        metrics = {"loss": jnp.mean(m["loss"]), "q": jnp.mean(m["q"]),
+                   "train_success": jnp.mean(ro.reached_final)}
+        return ts, metrics
+
+    def evaluate(agent_state, key):
+        """``test_episodes`` greedy episodes per subgoal, each given that subgoal from the
+        start (as the authors' per-subgoal test); the last subgoal is the final goal."""
+        n = cfg.test_episodes
+        idx = jnp.repeat(jnp.arange(I, dtype=jnp.int32), n)
+        ro = rollout(agent_state, key, jnp.zeros(n * I, bool), idx)
+        sub = jnp.mean(ro.reached.reshape(I, n).astype(jnp.float32), axis=1)
+        out = {"success": sub[I - 1], "subgoal_success": sub}
+        final_states = jax.tree.map(lambda x: x[(I - 1) * n:], ro.first_state)
+        solvable = jax.vmap(env.oracle_solvable)(final_states)
+        if solvable is not None:
+            out["cap"] = jnp.mean(solvable.astype(jnp.float32))
+        return out
+
+    def train_epoch(ts: TrainState):
+        ts, m = jax.lax.scan(cycle, ts, None, length=cfg.cycles)
+        key, k_eval = jax.random.split(ts.key)
+        ev = evaluate(ts.agent, k_eval)
+        success = explore.update_success(ts.success, ev["subgoal_success"], ts.hp.tau_s,
+                                         cfg.success_average)
+        ts = ts.replace(key=key, success=success, epoch=ts.epoch + 1)
+        metrics = {k: jnp.mean(v) for k, v in m.items()}
+        metrics.update(ev)
+        metrics.update(S=success, env_steps=ts.env_steps,
+                       exploration=agent.exploration(success, ts.env_steps, adaptive))
+        return ts, metrics
+
+    return init, train_epoch
+
+
+def vmapped(env: GoalEnv, agent, cfg: RunConfig):
+    """``init(keys[M], hp[M])`` and ``train_epoch(ts[M])``, jitted over a leading member axis;
+    ``train_epoch`` donates its input so the buffers are updated in place."""
+    init, train_epoch = make_train(env, agent, cfg)
+    return (jax.jit(jax.vmap(init)),
+            jax.jit(jax.vmap(train_epoch), donate_argnums=0))

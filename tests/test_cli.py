@@ -1,0 +1,102 @@
+"""train.py / eval.py: bad input fails fast with exit code 2 and one line; a run resumes to
+exactly the metrics of an uninterrupted run; eval.py tabulates and plots runs."""
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+import eval as eval_cli  # noqa: E402
+import train  # noqa: E402
+
+TINY = ["--cycles", "2", "--episodes", "4", "--updates-per-cycle", "8", "--test-episodes", "4",
+        "--buffer", "4000", "--seeds", "1", "--quiet"]
+
+
+def fails(capsys, argv, match):
+    with pytest.raises(SystemExit) as e:
+        train.main(argv)
+    err = capsys.readouterr().err
+    assert e.value.code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert match in lines[0], lines[0]
+    return lines[0]
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["sweep"], "valid: a2"),
+    (["--task", "gridworld"], "valid tasks: grid_door_key_15, grid_door_key_25, grid_door_key_35"),
+    (["--agent", "ppo"], "valid agents: dqn"),
+    (["--variant", "ae"], "valid variants: vanilla, ad, adae"),
+    (["--eta", "1.5"], "--eta 1.5 is out of range [0.0, 1.0]"),
+    (["--tau-s", "0"], "--tau-s 0.0 is out of range (0.0, 1.0]"),
+    (["--seeds", "0"], "--seeds must be >= 1"),
+    (["--grid", "eta=0.5,2"], "eta=2.0 is out of range"),
+    (["--grid", "gamma=0.9"], "NAME in eta, tau_s, lr"),
+    (["--her", "past"], "valid: future, final, episode, random"),
+    (["--success-average", "median"], "valid: polyak, mean"),
+    (["--resume"], "--resume needs --out"),
+    (["--epochs", "0"], "--epochs must be >= 1"),
+    (["--seeds", "x"], "invalid int value"),
+])
+def test_bad_input(capsys, argv, match):
+    fails(capsys, argv, match)
+
+
+def test_out_and_resume_errors(capsys, tmp_path):
+    fails(capsys, ["--resume", "--out", str(tmp_path / "nothing")], "no run with a checkpoint")
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text("{}")
+    fails(capsys, ["--out", str(run)], "already holds a run")
+
+
+def test_bad_input_exits_before_compiling():
+    t = time.time()
+    r = subprocess.run([sys.executable, str(ROOT / "train.py"), "--variant", "nope"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0
+    assert "valid variants" in r.stderr and time.time() - t < 60
+
+
+def strip(rows):
+    return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+
+
+def test_resume_matches_straight_run(tmp_path, capsys):
+    from mjxa2 import io
+
+    straight, split = tmp_path / "straight", tmp_path / "split"
+    assert train.main(TINY + ["--epochs", "4", "--out", str(straight)]) == 0
+    assert train.main(TINY + ["--epochs", "2", "--out", str(split)]) == 0
+    assert len(io.load_metrics(split)) == 2
+    # a different run in the same directory is refused
+    fails(capsys, TINY + ["--epochs", "4", "--eta", "0.5", "--out", str(split), "--resume"],
+          "holds a different run (differs in: members")
+    assert train.main(TINY + ["--epochs", "4", "--out", str(split), "--resume"]) == 0
+    a, b = strip(io.load_metrics(straight)), strip(io.load_metrics(split))
+    assert [r["epoch"] for r in b] == [1, 2, 3, 4]
+    assert a == b
+    cfg = json.loads((split / "config.json").read_text())
+    assert cfg["task"] == "grid_door_key_15" and cfg["members"][0]["seed"] == 0
+    row = io.load_metrics(split)[-1]
+    assert {"epoch", "env_steps", "wall_s", "success", "cap", "subgoal_success"} <= set(row)
+
+    # eval.py: a table with mean ± std and a figure
+    fig = tmp_path / "curves.png"
+    assert eval_cli.main([str(straight), str(split), "--figure", str(fig)]) == 0
+    out = capsys.readouterr().out
+    assert "straight" in out and "±" in out and fig.stat().st_size > 10_000
+
+
+def test_eval_refuses_non_runs(tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        eval_cli.main([str(tmp_path)])
+    assert e.value.code == 2 and "not a run directory" in capsys.readouterr().err

@@ -1,0 +1,125 @@
+"""The jitted, vmapped training loop: determinism across member batches, no retracing,
+sharding over devices, and learning on a short schedule."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs_mjx
+from mjxa2 import loop, sweep
+from mjxa2.agents import dqn
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = loop.RunConfig(variant="adae", cycles=3, episodes=4, updates_per_cycle=16,
+                      buffer_capacity=4000, test_episodes=4)
+
+
+@pytest.fixture(scope="module")
+def setup():
+    env = envs_mjx.make("grid_door_key_15")
+    agent = dqn.make_dqn(env.obs_size, env.goal_size, env.num_actions)
+    init, train_epoch = loop.make_train(env, agent, TINY)
+    traces = {"n": 0}
+
+    def counted(ts):
+        traces["n"] += 1
+        return train_epoch(ts)
+
+    return env, agent, jax.jit(jax.vmap(init)), jax.jit(jax.vmap(counted)), traces
+
+
+def members(seeds):
+    return sweep.member_inputs(sweep.members(seeds, {}, {"eta": 0.75, "tau_s": 0.3, "lr": 1e-3}))
+
+
+def test_shapes_and_no_retracing(setup):
+    env, _, init, epoch, traces = setup
+    ts = init(*members([0, 1]))
+    for _ in range(3):
+        ts, m = epoch(ts)
+    assert traces["n"] == 1, "train_epoch was traced more than once"
+    assert m["success"].shape == (2,) and m["subgoal_success"].shape == (2, 3)
+    assert m["exploration"].shape == (2, 3) and m["cap"].shape == (2,)
+    assert np.all(np.asarray(ts.epoch) == 3)
+    steps = np.asarray(ts.env_steps)
+    assert np.all(steps <= 3 * TINY.cycles * TINY.episodes * env.episode_length) and np.all(steps > 0)
+    assert np.all(np.isfinite(np.asarray(m["loss"])))
+    # the buffer holds 3 epochs × 3 cycles × 4 episodes (it has room for 100)
+    assert np.all(np.asarray(ts.buffer.n_filled) == 36)
+    # seeds differ: the two members did not learn the same network
+    p = jax.tree.leaves(ts.agent.params)[0]
+    assert not np.allclose(p[0], p[1])
+
+
+def test_seed_alone_equals_seed_in_batch(setup):
+    _, _, init, epoch, _ = setup
+    _, m_pair = epoch(init(*members([0, 1])))
+    _, m_one = epoch(init(*members([1])))
+    for k in ("success", "subgoal_success", "loss", "q", "env_steps", "train_success"):
+        np.testing.assert_allclose(np.asarray(m_pair[k])[1], np.asarray(m_one[k])[0],
+                                   rtol=1e-5, err_msg=k)
+
+
+def test_grid_member_gets_its_own_eta(setup):
+    """η = 0 gives no demonstrated episode: the same seed at η 0 and 1 differs."""
+    _, _, init, epoch, _ = setup
+    keys, hp = sweep.member_inputs(sweep.members([0], {"eta": [0.0, 1.0]},
+                                                 {"eta": 0.75, "tau_s": 0.3, "lr": 1e-3}))
+    np.testing.assert_array_equal(hp.eta, [0.0, 1.0])
+    _, m = epoch(init(keys, hp))
+    assert not np.allclose(m["loss"][0], m["loss"][1])
+
+
+def test_sharded_over_four_cpu_devices():
+    code = f"""
+import sys; sys.path.insert(0, {str(ROOT)!r})
+import jax, numpy as np, envs_mjx
+from mjxa2 import loop, sweep
+from mjxa2.agents import dqn
+assert jax.device_count() == 4
+env = envs_mjx.make('grid_door_key_15')
+agent = dqn.make_dqn(env.obs_size, env.goal_size, env.num_actions)
+cfg = loop.RunConfig(cycles=2, episodes=4, updates_per_cycle=8, buffer_capacity=4000, test_episodes=4)
+init, epoch = loop.vmapped(env, agent, cfg)
+ms = sweep.members([0, 1, 2, 3], {{}}, {{'eta': 0.75, 'tau_s': 0.3, 'lr': 1e-3}})
+ts = sweep.shard(init(*sweep.member_inputs(ms)), 4)
+ts, m = epoch(ts)
+assert len(ts.buffer.obs.sharding.device_set) == 4, ts.buffer.obs.sharding
+ref = jax.jit(jax.vmap(loop.make_train(env, agent, cfg)[1]))(
+    jax.device_put(init(*sweep.member_inputs(ms)), jax.devices()[0]))[1]
+np.testing.assert_allclose(np.asarray(m['loss']), np.asarray(ref['loss']), rtol=1e-4)
+print('ok', ts.buffer.obs.sharding.spec)
+"""
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+               JAX_PLATFORMS="cpu")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "ok" in r.stdout
+
+
+def test_learns_the_key_subgoal():
+    """One epoch of a short schedule: the greedy policy reaches the key from the start far
+    more often than a uniform random policy does (which the same evaluation measures)."""
+    env = envs_mjx.make("grid_door_key_15")
+    agent = dqn.make_dqn(env.obs_size, env.goal_size, env.num_actions)
+    cfg = loop.RunConfig(variant="adae", cycles=15, episodes=16, updates_per_cycle=160,
+                         buffer_capacity=100_000, test_episodes=30)
+    init, epoch = loop.vmapped(env, agent, cfg)
+    keys, hp = members([0])
+    ts = init(keys, hp)
+    untrained = jax.jit(jax.vmap(lambda t: loop.make_train(env, agent, cfg)[1](t)[1]))
+    rand = loop.make_rollout(env, agent)
+    ro = jax.jit(lambda a, k: rand(a, k, jnp.zeros(64, bool), jnp.zeros(64, jnp.int32),
+                                   lambda t: jnp.ones(3)))(
+        jax.tree.map(lambda x: x[0], ts.agent), jax.random.PRNGKey(9))
+    random_rate = float(np.mean(ro.reached))
+    _, m = epoch(ts)
+    key_rate = float(np.asarray(m["subgoal_success"])[0, 0])
+    assert key_rate >= 0.8 and key_rate > random_rate + 0.3, (key_rate, random_rate)

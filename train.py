@@ -1,0 +1,230 @@
+"""Train: ``python train.py [a2] [options]``.
+
+With no arguments: A2 (``adae``) DQN on GridDoorKey-15 with 3 seeds in one vmapped program, on
+the thesis schedule shortened from 30 to 20 epochs (about 5 minutes on a 2-core CPU).
+Every run writes ``config.json``, ``metrics.jsonl`` and a checkpoint into ``--out``;
+``--resume`` continues it. Bad input exits with code 2 and one line, before any compilation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+from pathlib import Path
+
+EXPERIMENTS = ("a2",)
+DEFAULT_TASK, DEFAULT_EPOCHS = "grid_door_key_15", 20
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit code 2
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        sys.exit(2)
+
+
+def fail(message: str):
+    sys.stderr.write(f"train.py: error: {message}\n")
+    sys.exit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="train.py", description=__doc__,
+                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("experiment", nargs="?", default="a2", help=f"one of {', '.join(EXPERIMENTS)}")
+    p.add_argument("--task", default=DEFAULT_TASK, help="task name (envs_mjx.names())")
+    p.add_argument("--agent", default="dqn", help="dqn")
+    p.add_argument("--variant", default="adae", help="vanilla | ad | adae")
+    p.add_argument("--seeds", type=int, default=3, help="number of seeds, run as one program")
+    p.add_argument("--seed-start", type=int, default=0, help="first seed")
+    p.add_argument("--epochs", type=int, default=None,
+                   help=f"epochs to train to (default {DEFAULT_EPOCHS} for the default task, "
+                        "else the thesis schedule of the task)")
+    p.add_argument("--cycles", type=int, default=50, help="cycles per epoch")
+    p.add_argument("--episodes", type=int, default=16, help="episodes per cycle (parallel envs)")
+    p.add_argument("--updates-per-cycle", type=int, default=640,
+                   help="gradient steps per cycle (authors' code: 40 per episode)")
+    p.add_argument("--eta", type=float, default=0.75, help="demonstration proportion η ∈ [0, 1]")
+    p.add_argument("--tau-s", type=float, default=0.3, help="success-rate Polyak rate τ_S ∈ (0, 1]")
+    p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
+    p.add_argument("--success-average", default="polyak", help="polyak | mean")
+    p.add_argument("--her", default="future", help="future | final | episode | random")
+    p.add_argument("--her-k", type=int, default=4, help="HER k (relabel prob. 1 − 1/(1+k))")
+    p.add_argument("--buffer", type=float, default=1e6, help="replay capacity in transitions")
+    p.add_argument("--test-episodes", type=int, default=30, help="test episodes per subgoal")
+    p.add_argument("--no-extrapolation", action="store_true", help="disable trajectory extrapolation")
+    p.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
+                   help="sweep eta, tau_s or lr in one program (repeatable: Cartesian product)")
+    p.add_argument("--out", default=None, help="run directory (default runs/<task>-<agent>-<variant>-<time>)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument("--checkpoint-every", type=int, default=1, help="epochs between checkpoints (0: only at the end)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+# Thesis epochs per task (4.3.1; the authors' code adds one).
+THESIS_EPOCHS = {"grid_door_key_15": 30, "grid_door_key_25": 50, "grid_door_key_35": 70}
+
+# Settings that may differ between a run and its resumption.
+_RESUMABLE = {"epochs", "checkpoint_every", "quiet", "resume", "out"}
+
+
+def validate(args) -> dict:
+    """Check everything that can be checked without compiling; return the run config."""
+    import envs_mjx
+    from mjxa2 import a2, explore, replay, sweep
+    from mjxa2.agents import AGENTS
+
+    if args.experiment not in EXPERIMENTS:
+        fail(f"unknown experiment {args.experiment!r}; valid: {', '.join(EXPERIMENTS)}")
+    if args.task not in envs_mjx.names():
+        fail(f"unknown task {args.task!r}; valid tasks: {', '.join(envs_mjx.names())}")
+    if args.agent not in AGENTS:
+        fail(f"unknown agent {args.agent!r}; valid agents: {', '.join(AGENTS)}")
+    if args.variant not in a2.VARIANTS:
+        fail(f"unknown variant {args.variant!r}; valid variants: {', '.join(a2.VARIANTS)}")
+    if args.success_average not in explore.AVERAGES:
+        fail(f"unknown --success-average {args.success_average!r}; valid: {', '.join(explore.AVERAGES)}")
+    if args.her not in replay.STRATEGIES:
+        fail(f"unknown --her {args.her!r}; valid: {', '.join(replay.STRATEGIES)}")
+    for name, value in (("eta", args.eta), ("tau_s", args.tau_s), ("lr", args.lr)):
+        err = sweep.check_value(name, value)
+        if err:
+            fail(err.replace("eta=", "--eta ").replace("tau_s=", "--tau-s ").replace("lr=", "--lr "))
+    for name, value, low in (("--seeds", args.seeds, 1), ("--cycles", args.cycles, 1),
+                             ("--episodes", args.episodes, 1), ("--test-episodes", args.test_episodes, 1),
+                             ("--updates-per-cycle", args.updates_per_cycle, 0),
+                             ("--her-k", args.her_k, 0), ("--seed-start", args.seed_start, 0),
+                             ("--checkpoint-every", args.checkpoint_every, 0)):
+        if value < low:
+            fail(f"{name} must be >= {low}, got {value}")
+    if args.epochs is not None and args.epochs < 1:
+        fail(f"--epochs must be >= 1, got {args.epochs}")
+    try:
+        grid = sweep.parse_grid(args.grid)
+    except ValueError as e:
+        fail(str(e))
+    env_cls_discrete = envs_mjx.make(args.task).discrete
+    if args.agent == "dqn" and not env_cls_discrete:
+        fail(f"agent dqn needs a discrete-action task; {args.task} is continuous")
+
+    epochs = args.epochs or (DEFAULT_EPOCHS if args.task == DEFAULT_TASK
+                             else THESIS_EPOCHS.get(args.task, 50))
+    seeds = list(range(args.seed_start, args.seed_start + args.seeds))
+    base = {"eta": args.eta, "tau_s": args.tau_s, "lr": args.lr}
+    return {
+        "experiment": args.experiment, "task": args.task, "agent": args.agent,
+        "variant": args.variant, "epochs": epochs, "seeds": seeds, "grid": grid,
+        "members": sweep.members(seeds, grid, base),
+        "run": {"variant": args.variant, "cycles": args.cycles, "episodes": args.episodes,
+                "updates_per_cycle": args.updates_per_cycle, "batch_size": 128,
+                "buffer_capacity": int(args.buffer), "her_strategy": args.her,
+                "her_k": args.her_k, "test_episodes": args.test_episodes,
+                "success_average": args.success_average,
+                "extrapolate": not args.no_extrapolation},
+        "checkpoint_every": args.checkpoint_every,
+    }
+
+
+def resolve_out(args, config: dict) -> Path:
+    """The run directory; refuses to overwrite a run or to resume nothing (exit 2)."""
+    from mjxa2 import io
+
+    if args.out is None:
+        if args.resume:
+            fail("--resume needs --out RUN_DIR")
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        return Path("runs") / f"{config['task']}-{config['agent']}-{config['variant']}-{stamp}"
+    out = Path(args.out)
+    has_run = (out / io.CONFIG).exists()
+    if args.resume:
+        if not has_run or not io.has_checkpoint(out):
+            fail(f"--resume: no run with a checkpoint in {out}")
+        old = io.load_config(out)
+        diff = sorted(k for k in set(old) | set(config)
+                      if k not in _RESUMABLE and k not in ("env", "agent_config", "versions")
+                      and io.to_jsonable(old.get(k)) != io.to_jsonable(config.get(k)))
+        if diff:
+            fail(f"--resume: {out} holds a different run (differs in: {', '.join(diff)})")
+    elif has_run or (out.exists() and any(out.iterdir())):
+        fail(f"{out} already holds a run; choose another --out or pass --resume")
+    return out
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    config = validate(args)
+    out = resolve_out(args, config)
+
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(".jax_cache").resolve()))
+    import jax
+    import numpy as np
+    from tqdm import tqdm
+
+    import envs_mjx
+    from mjxa2 import io, loop, sweep
+    from mjxa2.agents import make as make_agent
+
+    jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+    env = envs_mjx.make(config["task"])
+    agent = make_agent(config["agent"], obs_size=env.obs_size, goal_size=env.goal_size,
+                       num_actions=env.num_actions)
+    run_cfg = loop.RunConfig(**config["run"])
+    config["env"] = dataclasses.asdict(env.config)
+    config["agent_config"] = dataclasses.asdict(agent.config)
+    config["versions"] = {"jax": jax.__version__, "device": str(jax.devices()[0].device_kind),
+                          "n_devices": jax.device_count()}
+
+    members = config["members"]
+    print(f"mjxa2 {config['experiment']}: {config['task']} / {config['agent']} / "
+          f"{config['variant']}, {len(members)} member(s) (seeds {config['seeds']}"
+          + (f", grid {config['grid']}" if config["grid"] else "") + f"), "
+          f"{config['epochs']} epochs → {out}")
+    print("config:", {k: v for k, v in config.items() if k not in ("members",)})
+
+    init, train_epoch = loop.vmapped(env, agent, run_cfg)
+    keys, hp = sweep.member_inputs(members)
+    state = init(keys, hp)
+    start_epoch = 0
+    if args.resume:
+        state = io.load_checkpoint(out, state)
+        start_epoch = int(np.asarray(state.epoch)[0])
+        io.truncate_metrics(out, start_epoch)
+        print(f"resumed from epoch {start_epoch}")
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+    io.save_config(out, config)
+    state = sweep.shard(state, len(members))
+
+    t0 = time.time()
+    bar = tqdm(range(start_epoch, config["epochs"]), initial=start_epoch, total=config["epochs"],
+               desc="epochs", disable=args.quiet, dynamic_ncols=True)
+    for epoch in bar:
+        state, m = train_epoch(state)
+        m = jax.device_get(m)
+        succ = np.asarray(m["success"])
+        row = {"epoch": epoch + 1, "env_steps": int(np.mean(m["env_steps"])),
+               "wall_s": round(time.time() - t0, 2), "success": succ,
+               **{k: v for k, v in m.items() if k not in ("success", "env_steps")}}
+        io.append_metrics(out, row)
+        line = (f"epoch {epoch + 1:3d}  success {succ.mean():.3f} ± {succ.std():.3f}  "
+                f"per member {np.round(succ, 2).tolist()}")
+        if "cap" in m:
+            line += f"  cap {np.mean(m['cap']):.2f}"
+        tqdm.write(line)
+        last = epoch + 1 == config["epochs"]
+        if last or (config["checkpoint_every"] and (epoch + 1) % config["checkpoint_every"] == 0):
+            io.save_checkpoint(out, state)
+    bar.close()
+    rows = io.load_metrics(out)
+    if rows:
+        final = np.asarray(rows[-1]["success"])
+        print(f"final success {final.mean():.3f} ± {final.std():.3f} over {len(final)} member(s); "
+              f"metrics in {out / io.METRICS}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
