@@ -36,7 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("experiment", nargs="?", default="a2", help=f"one of {', '.join(EXPERIMENTS)}")
     p.add_argument("--task", default=DEFAULT_TASK, help="task name (envs_mjx.names())")
     p.add_argument("--agent", default="dqn", help="dqn")
-    p.add_argument("--variant", default="adae", help="vanilla | ad | adae")
+    p.add_argument("--variant", default="adae",
+                   help="vanilla | ad | adae (or sweep them in one program: --grid variant=vanilla,ad,adae)")
     p.add_argument("--seeds", type=int, default=3, help="number of seeds, run as one program")
     p.add_argument("--seed-start", type=int, default=0, help="first seed")
     p.add_argument("--epochs", type=int, default=None,
@@ -56,10 +57,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--test-episodes", type=int, default=30, help="test episodes per subgoal")
     p.add_argument("--no-extrapolation", action="store_true", help="disable trajectory extrapolation")
     p.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
-                   help="sweep eta, tau_s or lr in one program (repeatable: Cartesian product)")
+                   help="sweep eta, tau_s, lr or variant in one program (repeatable: Cartesian product)")
     p.add_argument("--out", default=None, help="run directory (default runs/<task>-<agent>-<variant>-<time>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
-    p.add_argument("--checkpoint-every", type=int, default=1, help="epochs between checkpoints (0: only at the end)")
+    p.add_argument("--checkpoint-every", type=int, default=1, help="epochs between checkpoints (0: none)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -113,12 +114,12 @@ def validate(args) -> dict:
     epochs = args.epochs or (DEFAULT_EPOCHS if args.task == DEFAULT_TASK
                              else THESIS_EPOCHS.get(args.task, 50))
     seeds = list(range(args.seed_start, args.seed_start + args.seeds))
-    base = {"eta": args.eta, "tau_s": args.tau_s, "lr": args.lr}
+    base = {"variant": args.variant, "eta": args.eta, "tau_s": args.tau_s, "lr": args.lr}
     return {
         "experiment": args.experiment, "task": args.task, "agent": args.agent,
         "variant": args.variant, "epochs": epochs, "seeds": seeds, "grid": grid,
         "members": sweep.members(seeds, grid, base),
-        "run": {"variant": args.variant, "cycles": args.cycles, "episodes": args.episodes,
+        "run": {"cycles": args.cycles, "episodes": args.episodes,
                 "updates_per_cycle": args.updates_per_cycle, "batch_size": 128,
                 "buffer_capacity": int(args.buffer), "her_strategy": args.her,
                 "her_k": args.her_k, "test_episodes": args.test_episodes,
@@ -210,12 +211,12 @@ def main(argv=None) -> int:
                **{k: v for k, v in m.items() if k not in ("success", "env_steps")}}
         io.append_metrics(out, row)
         line = (f"epoch {epoch + 1:3d}  success {succ.mean():.3f} ± {succ.std():.3f}  "
-                f"per member {np.round(succ, 2).tolist()}")
+                f"per member {[round(float(x), 2) for x in succ]}")
         if "cap" in m:
             line += f"  cap {np.mean(m['cap']):.2f}"
         tqdm.write(line)
-        last = epoch + 1 == config["epochs"]
-        if last or (config["checkpoint_every"] and (epoch + 1) % config["checkpoint_every"] == 0):
+        every = config["checkpoint_every"]
+        if every and ((epoch + 1) % every == 0 or epoch + 1 == config["epochs"]):
             io.save_checkpoint(out, state)
     bar.close()
     rows = io.load_metrics(out)

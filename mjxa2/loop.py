@@ -25,8 +25,6 @@ from mjxa2 import a2, explore, replay
 class RunConfig:
     """Schedule and replay settings (thesis 4.3.1; original-code-notes.md)."""
 
-    variant: str = "adae"
-    """vanilla (no demonstrations, no AE) | ad (abstract demonstrations) | adae (both)"""
     cycles: int = 50
     """cycles per epoch M1"""
     episodes: int = 16
@@ -51,10 +49,12 @@ class RunConfig:
 
 @struct.dataclass
 class HParams:
-    """Plain-number hyper-parameters: one value per seed/grid member."""
-    eta: jax.Array
-    tau_s: jax.Array
-    lr: jax.Array
+    """Plain-number hyper-parameters: one value per seed/grid member. The A2 variant is two of
+    them (vanilla: η = 0, no AE; ad: η, no AE; adae: η and AE), so variants share a program."""
+    eta: jax.Array       # demonstration proportion η (0: no demonstrated episode)
+    tau_s: jax.Array     # success-rate Polyak rate τ_S (Eq. 4.7)
+    lr: jax.Array        # learning rate
+    adaptive: jax.Array  # 1.0: adaptive exploration (Eq. 4.8–4.11), 0.0: the baseline schedule
 
 
 @struct.dataclass
@@ -134,10 +134,7 @@ def make_rollout(env: GoalEnv, agent):
 def make_train(env: GoalEnv, agent, cfg: RunConfig):
     """Pure ``init(key, hp) -> TrainState`` and ``train_epoch(ts) -> (ts, metrics)`` for one
     member; vmap both over seeds/grid (see :func:`vmapped`)."""
-    if cfg.variant not in a2.VARIANTS:
-        raise ValueError(f"unknown variant {cfg.variant!r}; valid: {', '.join(a2.VARIANTS)}")
     T, I, E = env.episode_length, env.num_subgoals, cfg.episodes
-    demos, adaptive = a2.uses_demos(cfg.variant), a2.uses_adaptive_exploration(cfg.variant)
     rollout = make_rollout(env, agent)
     discrete = env.discrete
     rows_fn = jax.vmap(lambda i, g, n: a2.episode_rows(i, g, n, I, cfg.extrapolate))
@@ -153,7 +150,8 @@ def make_train(env: GoalEnv, agent, cfg: RunConfig):
 
     def cycle(ts: TrainState, _):
         key, k_roll, k_upd = jax.random.split(ts.key, 3)
-        demo = a2.demo_mask(E, ts.hp.eta) if demos else jnp.zeros(E, bool)
+        demo = a2.demo_mask(E, ts.hp.eta)
+        adaptive = ts.hp.adaptive > 0.5
         eps_fn = lambda t: agent.exploration(ts.success, ts.env_steps + t * E, adaptive)
         ro = rollout(ts.agent, k_roll, demo, a2.initial_subgoal(demo, I), eps_fn)
         start, end, goal, n_rows = rows_fn(ro.goal_idx, ro.goal, ro.length)
@@ -200,7 +198,7 @@ def make_train(env: GoalEnv, agent, cfg: RunConfig):
         metrics = {k: jnp.mean(v) for k, v in m.items()}
         metrics.update(ev)
         metrics.update(S=success, env_steps=ts.env_steps,
-                       exploration=agent.exploration(success, ts.env_steps, adaptive))
+                       exploration=agent.exploration(success, ts.env_steps, ts.hp.adaptive > 0.5))
         return ts, metrics
 
     return init, train_epoch

@@ -15,19 +15,26 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from mjxa2.loop import HParams
 
-#: sweepable plain-number hyper-parameters and their valid ranges (low, high, closed-low)
-GRID_PARAMS = {"eta": (0.0, 1.0, True), "tau_s": (0.0, 1.0, False), "lr": (0.0, 1.0, False)}
+from mjxa2 import a2
+
+#: sweepable hyper-parameters: numeric ones with their range (low, high, closed-low), and the
+#: A2 variant, which maps onto the leaves η and ``adaptive`` (see HParams)
+GRID_PARAMS = {"eta": (0.0, 1.0, True), "tau_s": (0.0, 1.0, False), "lr": (0.0, 1.0, False),
+               "variant": a2.VARIANTS}
 
 
-def check_value(name: str, value: float) -> str | None:
+def check_value(name: str, value) -> str | None:
     """An error message if ``value`` is out of range for ``name``, else None."""
+    if name == "variant":
+        return None if value in a2.VARIANTS else (
+            f"unknown variant {value!r}; valid variants: {', '.join(a2.VARIANTS)}")
     lo, hi, closed_lo = GRID_PARAMS[name]
     ok = (lo <= value if closed_lo else lo < value) and value <= hi
     return None if ok else f"{name}={value} is out of range {'[' if closed_lo else '('}{lo}, {hi}]"
 
 
 def parse_grid(specs: list[str]) -> dict[str, list[float]]:
-    """``["eta=0.25,0.5", "tau_s=0.3"]`` → ``{"eta": [0.25, 0.5], "tau_s": [0.3]}``;
+    """``["eta=0.25,0.5", "variant=ad,adae"]`` → ``{"eta": [0.25, 0.5], "variant": ["ad", "adae"]}``;
     raises ValueError naming the valid parameters and ranges."""
     grid: dict[str, list[float]] = {}
     for spec in specs:
@@ -38,7 +45,8 @@ def parse_grid(specs: list[str]) -> dict[str, list[float]]:
         if name in grid:
             raise ValueError(f"--grid {name} given twice")
         try:
-            vals = [float(v) for v in values.split(",") if v.strip()]
+            vals = [v.strip() if name == "variant" else float(v)
+                    for v in values.split(",") if v.strip()]
         except ValueError:
             raise ValueError(f"bad --grid {spec!r}: values must be numbers") from None
         if not vals:
@@ -51,7 +59,7 @@ def parse_grid(specs: list[str]) -> dict[str, list[float]]:
     return grid
 
 
-def members(seeds: list[int], grid: dict[str, list[float]], base: dict[str, float]) -> list[dict]:
+def members(seeds: list[int], grid: dict[str, list], base: dict) -> list[dict]:
     """One dict per member: its seed and every grid parameter's value."""
     names = list(grid)
     out = []
@@ -62,9 +70,14 @@ def members(seeds: list[int], grid: dict[str, list[float]], base: dict[str, floa
 
 
 def member_inputs(ms: list[dict]) -> tuple[jax.Array, HParams]:
+    """Keys and leaves of the members; a member without ``variant`` is ``adae``."""
     keys = jax.vmap(jax.random.PRNGKey)(jnp.array([m["seed"] for m in ms]))
-    f = lambda k: jnp.array([m[k] for m in ms], jnp.float32)
-    return keys, HParams(eta=f("eta"), tau_s=f("tau_s"), lr=f("lr"))
+    f = lambda vals: jnp.array(vals, jnp.float32)
+    variant = [m.get("variant", "adae") for m in ms]
+    return keys, HParams(
+        eta=f([m["eta"] if a2.uses_demos(v) else 0.0 for m, v in zip(ms, variant)]),
+        tau_s=f([m["tau_s"] for m in ms]), lr=f([m["lr"] for m in ms]),
+        adaptive=f([float(a2.uses_adaptive_exploration(v)) for v in variant]))
 
 
 def shard(tree, n_members: int):

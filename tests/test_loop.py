@@ -16,7 +16,7 @@ from mjxa2 import loop, sweep
 from mjxa2.agents import dqn
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = loop.RunConfig(variant="adae", cycles=3, episodes=4, updates_per_cycle=16,
+TINY = loop.RunConfig(cycles=3, episodes=4, updates_per_cycle=16,
                       buffer_capacity=4000, test_episodes=4)
 
 
@@ -76,6 +76,23 @@ def test_grid_member_gets_its_own_eta(setup):
     assert not np.allclose(m["loss"][0], m["loss"][1])
 
 
+def test_variants_are_member_leaves(setup):
+    """vanilla / ad / adae in one program: vanilla has η = 0 and the decaying ε, adae the
+    adaptive ε of Eq. 4.8 (1.0 for unsolved subgoals at the start)."""
+    _, _, init, epoch, _ = setup
+    ms = sweep.members([0], {"variant": ["vanilla", "ad", "adae"]},
+                       {"eta": 0.75, "tau_s": 0.3, "lr": 1e-3})
+    keys, hp = sweep.member_inputs(ms)
+    np.testing.assert_array_equal(hp.eta, [0.0, 0.75, 0.75])
+    np.testing.assert_array_equal(hp.adaptive, [0.0, 0.0, 1.0])
+    ts, m = epoch(init(keys, hp))
+    eps = np.asarray(m["exploration"])
+    steps = float(np.asarray(ts.env_steps)[0])
+    np.testing.assert_allclose(eps[0], 0.05 + 0.95 * np.exp(-steps / 5e5), rtol=1e-5)
+    S = np.asarray(m["S"])[2]
+    np.testing.assert_allclose(eps[2], 0.05 + 0.95 * (1 - S), rtol=1e-5)
+
+
 def test_sharded_over_four_cpu_devices():
     code = f"""
 import sys; sys.path.insert(0, {str(ROOT)!r})
@@ -109,7 +126,7 @@ def test_learns_the_key_subgoal():
     more often than a uniform random policy does (which the same evaluation measures)."""
     env = envs_mjx.make("grid_door_key_15")
     agent = dqn.make_dqn(env.obs_size, env.goal_size, env.num_actions)
-    cfg = loop.RunConfig(variant="adae", cycles=15, episodes=16, updates_per_cycle=160,
+    cfg = loop.RunConfig(cycles=15, episodes=16, updates_per_cycle=160,
                          buffer_capacity=100_000, test_episodes=30)
     init, epoch = loop.vmapped(env, agent, cfg)
     keys, hp = members([0])

@@ -112,12 +112,12 @@ def make_dqn(obs_size: int, goal_size: int, num_actions: int,
         x = jnp.concatenate([obs, achieved_goal], -1)
         return state.replace(norm=normalizer.update(state.norm, x, weights))
 
-    def exploration(success: jax.Array, env_steps: jax.Array, adaptive: bool) -> jax.Array:
-        """Per-subgoal ε: Eq. 4.8 from the success estimates, or the baseline decay."""
-        if adaptive:
-            return explore.adaptive_epsilon(success, config.epsilon_start, config.epsilon_end)
+    def exploration(success: jax.Array, env_steps: jax.Array, adaptive: jax.Array) -> jax.Array:
+        """Per-subgoal ε: Eq. 4.8 from the success estimates where ``adaptive``, else the
+        baseline exponential decay."""
+        ada = explore.adaptive_epsilon(success, config.epsilon_start, config.epsilon_end)
         eps = explore.exp_decay_epsilon(env_steps, config.epsilon_start, config.epsilon_end,
                                         config.epsilon_decay)
-        return jnp.full(success.shape, eps)
+        return jnp.where(adaptive, ada, jnp.full(success.shape, eps))
 
     return Agent(config, init, act, update, observe, exploration, td_loss)
