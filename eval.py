@@ -37,12 +37,15 @@ def curves_of(run_dir: Path) -> list[dict]:
     success = np.array([r["success"] for r in rows], float)  # (epochs, members)
     cap = np.array([r["cap"] for r in rows], float) if "cap" in rows[0] else None
     out = []
+    fmt = lambda v: f"{v:g}" if isinstance(v, (int, float)) else str(v)
     for point, idx in groups.items():
+        values = dict(zip(grid_names, point))
         label = f"{run_dir.name}"
         if grid_names:
-            label += " " + ", ".join(f"{n}={v:g}" for n, v in zip(grid_names, point))
+            label += " " + ", ".join(f"{n}={fmt(v)}" for n, v in values.items())
         out.append({"label": label, "run": str(run_dir), "task": cfg["task"],
-                    "agent": cfg["agent"], "variant": cfg["variant"], "epochs": epochs,
+                    "agent": cfg["agent"], "variant": values.get("variant", cfg["variant"]),
+                    "epochs": epochs,
                     "success": success[:, idx],
                     "cap": None if cap is None else float(cap[:, idx].mean())})
     return out

@@ -56,6 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--buffer", type=float, default=1e6, help="replay capacity in transitions")
     p.add_argument("--test-episodes", type=int, default=30, help="test episodes per subgoal")
     p.add_argument("--no-extrapolation", action="store_true", help="disable trajectory extrapolation")
+    p.add_argument("--subgoal-eval", default="chain",
+                   help="per-subgoal success for AE: chain (demonstration-mode tests) | direct")
     p.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
                    help="sweep eta, tau_s, lr or variant in one program (repeatable: Cartesian product)")
     p.add_argument("--out", default=None, help="run directory (default runs/<task>-<agent>-<variant>-<time>)")
@@ -88,6 +90,8 @@ def validate(args) -> dict:
         fail(f"unknown variant {args.variant!r}; valid variants: {', '.join(a2.VARIANTS)}")
     if args.success_average not in explore.AVERAGES:
         fail(f"unknown --success-average {args.success_average!r}; valid: {', '.join(explore.AVERAGES)}")
+    if args.subgoal_eval not in ("chain", "direct"):
+        fail(f"unknown --subgoal-eval {args.subgoal_eval!r}; valid: chain, direct")
     if args.her not in replay.STRATEGIES:
         fail(f"unknown --her {args.her!r}; valid: {', '.join(replay.STRATEGIES)}")
     for name, value in (("eta", args.eta), ("tau_s", args.tau_s), ("lr", args.lr)):
@@ -124,7 +128,7 @@ def validate(args) -> dict:
                 "buffer_capacity": int(args.buffer), "her_strategy": args.her,
                 "her_k": args.her_k, "test_episodes": args.test_episodes,
                 "success_average": args.success_average,
-                "extrapolate": not args.no_extrapolation},
+                "extrapolate": not args.no_extrapolation, "subgoal_eval": args.subgoal_eval},
         "checkpoint_every": args.checkpoint_every,
     }
 

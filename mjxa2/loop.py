@@ -45,6 +45,11 @@ class RunConfig:
     """polyak (Eq. 4.7) | mean (the latest evaluation alone)"""
     extrapolate: bool = True
     """trajectory extrapolation (thesis 4.2.3)"""
+    subgoal_eval: str = "chain"
+    """how the per-subgoal success behind AE is measured: ``chain`` — demonstration-mode test
+    episodes, the subgoals given in order as in training, success_i = subgoal i reached (the
+    notes' "demonstration-mode tests"); ``direct`` — each subgoal given alone from the start
+    (a literal reading of thesis 4.3.1; see README for what it does to AE)"""
 
 
 @struct.dataclass
@@ -78,6 +83,7 @@ class Rollout(NamedTuple):
     terminal: jax.Array       # (E,) ended by a real termination
     reached: jax.Array        # (E,) the goal in force was achieved at some step
     reached_final: jax.Array  # (E,) the final goal was achieved at some step
+    last_idx: jax.Array       # (E,) subgoal index in force after the last step
     first_state: Any          # env states after reset
 
 
@@ -120,13 +126,14 @@ def make_rollout(env: GoalEnv, agent):
             return (nxt, new_idx, active_next, reached | hit, reached_final | hit_final), out
 
         init = (state0, first_idx, jnp.ones(E, bool), jnp.zeros(E, bool), jnp.zeros(E, bool))
-        (last, _, active, reached, reached_final), out = jax.lax.scan(
+        (last, last_idx, active, reached, reached_final), out = jax.lax.scan(
             body, init, (jnp.arange(T), jax.random.split(k_act, T)))
         obs, ag, action, goal, idx, act_mask = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), out)
         obs = jnp.concatenate([obs, last.obs["observation"][:, None]], axis=1)
         ag = jnp.concatenate([ag, last.obs["achieved_goal"][:, None]], axis=1)
         length = jnp.sum(act_mask, axis=1).astype(jnp.int32)
-        return Rollout(obs, ag, action, goal, idx, length, ~active, reached, reached_final, state0)
+        return Rollout(obs, ag, action, goal, idx, length, ~active, reached, reached_final,
+                       last_idx, state0)
 
     return rollout
 
@@ -174,16 +181,32 @@ def make_train(env: GoalEnv, agent, cfg: RunConfig):
                    "train_success": jnp.mean(ro.reached_final)}
         return ts, metrics
 
+    SUBGOAL_EVALS = ("chain", "direct")
+    if cfg.subgoal_eval not in SUBGOAL_EVALS:
+        raise ValueError(f"unknown subgoal_eval {cfg.subgoal_eval!r}; valid: chain, direct")
+
     def evaluate(agent_state, key):
-        """``test_episodes`` greedy episodes per subgoal, each given that subgoal from the
-        start (as the authors' per-subgoal test); the last subgoal is the final goal."""
+        """Greedy tests: ``test_episodes`` final-goal episodes without demonstrations (the
+        reported success), and the per-subgoal success behind AE (see ``subgoal_eval``)."""
         n = cfg.test_episodes
-        idx = jnp.repeat(jnp.arange(I, dtype=jnp.int32), n)
-        ro = rollout(agent_state, key, jnp.zeros(n * I, bool), idx)
-        sub = jnp.mean(ro.reached.reshape(I, n).astype(jnp.float32), axis=1)
-        out = {"success": sub[I - 1], "subgoal_success": sub}
-        final_states = jax.tree.map(lambda x: x[(I - 1) * n:], ro.first_state)
-        solvable = jax.vmap(env.oracle_solvable)(final_states)
+        if cfg.subgoal_eval == "chain":
+            demo = jnp.arange(2 * n) >= n
+            first = jnp.where(demo, 0, I - 1).astype(jnp.int32)
+        else:
+            demo = jnp.zeros(n * (I + 1), bool)
+            first = jnp.concatenate([jnp.full(n, I - 1), jnp.repeat(jnp.arange(I), n)])
+            first = first.astype(jnp.int32)
+        ro = rollout(agent_state, key, demo, first)
+        final = ro.reached_final[:n].astype(jnp.float32)
+        if cfg.subgoal_eval == "chain":
+            rest = slice(n, 2 * n)
+            hit = ro.last_idx[rest, None] > jnp.arange(I)[None, :]
+            hit = hit.at[:, I - 1].set(ro.reached_final[rest])
+            sub = jnp.mean(hit.astype(jnp.float32), axis=0)
+        else:
+            sub = jnp.mean(ro.reached[n:].reshape(I, n).astype(jnp.float32), axis=1)
+        out = {"success": jnp.mean(final), "subgoal_success": sub}
+        solvable = jax.vmap(env.oracle_solvable)(jax.tree.map(lambda x: x[:n], ro.first_state))
         if solvable is not None:
             out["cap"] = jnp.mean(solvable.astype(jnp.float32))
         return out

@@ -100,3 +100,11 @@ def test_eval_refuses_non_runs(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         eval_cli.main([str(tmp_path)])
     assert e.value.code == 2 and "not a run directory" in capsys.readouterr().err
+
+
+def test_eval_reads_the_committed_gpu_run(tmp_path, capsys):
+    """The Fig. 4.9b run in bench/results: one row per variant of the grid."""
+    run = ROOT / "bench" / "results" / "gdk25_fig4_9b"
+    assert eval_cli.main([str(run), "--figure", str(tmp_path / "f.png")]) == 0
+    rows = [l for l in capsys.readouterr().out.splitlines() if "variant=" in l]
+    assert [r.split()[1].split("=")[1] for r in rows] == ["vanilla", "ad", "adae"]
