@@ -35,7 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("experiment", nargs="?", default="a2", help=f"one of {', '.join(EXPERIMENTS)}")
     p.add_argument("--task", default=DEFAULT_TASK, help="task name (envs_mjx.names())")
-    p.add_argument("--agent", default="dqn", help="dqn")
+    p.add_argument("--agent", default="dqn", help="dqn | ddpg | sac")
     p.add_argument("--variant", default="adae",
                    help="vanilla | ad | adae (or sweep them in one program: --grid variant=vanilla,ad,adae)")
     p.add_argument("--seeds", type=int, default=3, help="number of seeds, run as one program")
@@ -111,9 +111,12 @@ def validate(args) -> dict:
         grid = sweep.parse_grid(args.grid)
     except ValueError as e:
         fail(str(e))
-    env_cls_discrete = envs_mjx.make(args.task).discrete
-    if args.agent == "dqn" and not env_cls_discrete:
-        fail(f"agent dqn needs a discrete-action task; {args.task} is continuous")
+    from mjxa2.agents import DISCRETE
+    if DISCRETE[args.agent] != envs_mjx.make(args.task).discrete:
+        kind = "discrete" if DISCRETE[args.agent] else "continuous"
+        valid = [n for n in envs_mjx.names() if envs_mjx.make(n).discrete == DISCRETE[args.agent]]
+        fail(f"agent {args.agent} needs a {kind}-action task; valid tasks for it: "
+             f"{', '.join(valid) or 'none registered yet'}")
 
     epochs = args.epochs or (DEFAULT_EPOCHS if args.task == DEFAULT_TASK
                              else THESIS_EPOCHS.get(args.task, 50))
@@ -174,8 +177,7 @@ def main(argv=None) -> int:
 
     jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
     env = envs_mjx.make(config["task"])
-    agent = make_agent(config["agent"], obs_size=env.obs_size, goal_size=env.goal_size,
-                       num_actions=env.num_actions)
+    agent = make_agent(config["agent"], env)
     run_cfg = loop.RunConfig(**config["run"])
     config["env"] = dataclasses.asdict(env.config)
     config["agent_config"] = dataclasses.asdict(agent.config)

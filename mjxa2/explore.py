@@ -47,3 +47,15 @@ def epsilon_greedy(key: jax.Array, q_values: jax.Array, epsilon: jax.Array) -> j
     random_action = jax.random.randint(k_action, shape, 0, q_values.shape[-1])
     explore = jax.random.uniform(k_explore, shape) < epsilon
     return jnp.where(explore, random_action, jnp.argmax(q_values, axis=-1)).astype(jnp.int32)
+
+
+def epsilon_gaussian(key: jax.Array, action: jax.Array, epsilon, sigma) -> jax.Array:
+    """Eq. 4.9: a uniform action in [−1, 1]^A with probability ε, else
+    ``clip(π(s, g) + N(0, σ²), −1, 1)``. ``epsilon``/``sigma`` broadcast over the batch."""
+    k_explore, k_uniform, k_noise = jax.random.split(key, 3)
+    batch = action.shape[:-1]
+    eps = jnp.broadcast_to(epsilon, batch)
+    sig = jnp.broadcast_to(sigma, batch)[..., None]
+    uniform = jax.random.uniform(k_uniform, action.shape, minval=-1.0, maxval=1.0)
+    noisy = jnp.clip(action + sig * jax.random.normal(k_noise, action.shape), -1.0, 1.0)
+    return jnp.where((jax.random.uniform(k_explore, batch) < eps)[..., None], uniform, noisy)

@@ -96,8 +96,9 @@ def _where_tree(mask, new, old):
 
 def make_rollout(env: GoalEnv, agent):
     """``rollout(agent_state, key, demo[E], first_idx[E], eps_fn)``: E parallel episodes of T
-    steps; ``eps_fn(t) -> (I, …)`` gives the exploration parameters per subgoal at step t
-    (``None``: the deterministic test policy). Envs that terminate are frozen."""
+    steps; ``eps_fn(t)`` gives the agent's exploration parameters per subgoal at step t (a pytree
+    of ``(I, …)`` arrays; ``None``: the deterministic test policy). Envs that terminate are
+    frozen."""
     T, I = env.episode_length, env.num_subgoals
     reset, step = jax.vmap(env.reset), jax.vmap(env.step)
     subgoals = jax.vmap(env.subgoals)
@@ -113,8 +114,8 @@ def make_rollout(env: GoalEnv, agent):
             t, k = xs
             sg = subgoals(state)
             goal = sg[rows, idx]
-            eps = 0.0 if eps_fn is None else eps_fn(t)[idx]
-            action = agent.act(agent_state, state.obs["observation"], goal, k, eps)
+            explore = None if eps_fn is None else jax.tree.map(lambda x: x[idx], eps_fn(t))
+            action = agent.act(agent_state, state.obs["observation"], goal, k, explore)
             nxt = step(state, action)
             ag = nxt.obs["achieved_goal"]
             hit = env.goal_achieved(ag, goal) & active
@@ -169,9 +170,10 @@ def make_train(env: GoalEnv, agent, cfg: RunConfig):
         agent_state = agent.observe(ts.agent, ro.obs, ro.achieved_goal, seen)
 
         def update(st, k):
-            batch = replay.sample(buffer, k, cfg.batch_size, env.compute_reward,
+            k_sample, k_update = jax.random.split(k)
+            batch = replay.sample(buffer, k_sample, cfg.batch_size, env.compute_reward,
                                   cfg.her_strategy, cfg.her_k)
-            return agent.update(st, batch)
+            return agent.update(st, batch, k_update)
 
         agent_state, m = jax.lax.scan(update, agent_state,
                                       jax.random.split(k_upd, cfg.updates_per_cycle))

@@ -33,7 +33,8 @@ def fails(capsys, argv, match):
 @pytest.mark.parametrize("argv, match", [
     (["sweep"], "valid: a2"),
     (["--task", "gridworld"], "valid tasks: grid_door_key_15, grid_door_key_25, grid_door_key_35"),
-    (["--agent", "ppo"], "valid agents: dqn"),
+    (["--agent", "ppo"], "valid agents: dqn, ddpg, sac"),
+    (["--agent", "sac"], "agent sac needs a continuous-action task"),
     (["--variant", "ae"], "valid variants: vanilla, ad, adae"),
     (["--eta", "1.5"], "--eta 1.5 is out of range [0.0, 1.0]"),
     (["--tau-s", "0"], "--tau-s 0.0 is out of range (0.0, 1.0]"),

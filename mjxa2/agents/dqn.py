@@ -20,6 +20,7 @@ import optax
 from flax import struct
 
 from mjxa2 import explore, normalizer
+from mjxa2.agents import common
 from mjxa2.nets import QNetwork
 from mjxa2.replay import Transition
 
@@ -82,12 +83,15 @@ def make_dqn(obs_size: int, goal_size: int, num_actions: int,
                         norm=normalizer.init(obs_size + goal_size))
 
     def q_values(params, norm, obs, goal):
-        return net.apply(params, normalizer.normalize(norm, jnp.concatenate([obs, goal], -1)))
+        return net.apply(params, common.inputs(norm, obs, goal))
 
-    def act(state: DQNState, obs, goal, key, epsilon):
-        """ε-greedy action(s); ``epsilon = 0`` is the greedy test policy."""
+    def act(state: DQNState, obs, goal, key, epsilon=None):
+        """ε-greedy action(s); ``epsilon=None`` is the greedy test policy."""
         params = state.target_params if config.act_with_target else state.params
-        return explore.epsilon_greedy(key, q_values(params, state.norm, obs, goal), epsilon)
+        q = q_values(params, state.norm, obs, goal)
+        if epsilon is None:
+            return jnp.argmax(q, axis=-1).astype(jnp.int32)
+        return explore.epsilon_greedy(key, q, epsilon)
 
     def td_loss(params, target_params, norm, batch: Transition):
         """Smooth-L1 TD loss of Eq. 4.3 (with the authors' clipped target)."""
@@ -98,7 +102,7 @@ def make_dqn(obs_size: int, goal_size: int, num_actions: int,
         q_a = jnp.take_along_axis(q, batch.action[:, None].astype(jnp.int32), axis=-1)[:, 0]
         return jnp.mean(optax.huber_loss(q_a, y, delta=1.0)), jnp.mean(q_a)
 
-    def update(state: DQNState, batch: Transition):
+    def update(state: DQNState, batch: Transition, key=None):
         (loss, q_mean), grads = jax.value_and_grad(td_loss, has_aux=True)(
             state.params, state.target_params, state.norm, batch)
         updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
@@ -106,11 +110,6 @@ def make_dqn(obs_size: int, goal_size: int, num_actions: int,
         target = optax.incremental_update(params, state.target_params, config.tau)
         return (state.replace(params=params, target_params=target, opt_state=opt_state),
                 {"loss": loss, "q": q_mean})
-
-    def observe(state: DQNState, obs, achieved_goal, weights):
-        """Add observed inputs ``[s ‖ g]`` to the normaliser's statistics."""
-        x = jnp.concatenate([obs, achieved_goal], -1)
-        return state.replace(norm=normalizer.update(state.norm, x, weights))
 
     def exploration(success: jax.Array, env_steps: jax.Array, adaptive: jax.Array) -> jax.Array:
         """Per-subgoal ε: Eq. 4.8 from the success estimates where ``adaptive``, else the
@@ -120,4 +119,4 @@ def make_dqn(obs_size: int, goal_size: int, num_actions: int,
                                         config.epsilon_decay)
         return jnp.where(adaptive, ada, jnp.full(success.shape, eps))
 
-    return Agent(config, init, act, update, observe, exploration, td_loss)
+    return Agent(config, init, act, update, common.observe, exploration, td_loss)

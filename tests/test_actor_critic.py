@@ -1,0 +1,89 @@
+"""DDPG and SAC: updates lower the TD loss on a fixed batch, the actor climbs the critic,
+ε-Gaussian and the SAC std scaling behave as Eq. 4.9–4.11 say."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjxa2 import explore
+from mjxa2.agents import ddpg, sac
+from mjxa2.replay import Transition
+
+MAKERS = {"ddpg": ddpg.make_ddpg, "sac": sac.make_sac}
+
+
+def batch(key, n=128):
+    k = jax.random.split(key, 4)
+    obs = jax.random.normal(k[0], (n, 5))
+    action = jax.random.uniform(k[1], (n, 2), minval=-1, maxval=1)
+    goal = jax.random.normal(k[2], (n, 3))
+    reward = -jnp.ones(n)
+    return Transition(obs=obs, action=action, reward=reward, next_obs=obs, goal=goal,
+                      discount=jnp.zeros(n))  # terminal: Q(s, a) → −1 exactly
+
+
+@pytest.mark.parametrize("name", ["ddpg", "sac"])
+def test_update_fits_a_fixed_batch(name):
+    agent = MAKERS[name](5, 3, 2)
+    state = agent.init(jax.random.PRNGKey(0))
+    b = batch(jax.random.PRNGKey(1))
+    step = jax.jit(agent.update)
+    loss0 = None
+    for i in range(150):
+        state, m = step(state, b, jax.random.PRNGKey(i))
+        loss0 = float(m["loss"]) if loss0 is None else loss0
+    assert float(m["loss"]) < loss0 / 10, (loss0, float(m["loss"]))
+    np.testing.assert_allclose(float(m["q"]), -1.0, atol=0.1)
+
+
+def test_ddpg_actor_climbs_the_critic():
+    """With the critic frozen, actor steps raise min(Q1, Q2)(s, π(s))."""
+    agent = ddpg.make_ddpg(5, 3, 2)
+    state = agent.init(jax.random.PRNGKey(2))
+    b = batch(jax.random.PRNGKey(3))
+    grad = jax.jit(jax.grad(agent.actor_loss))
+    l0 = float(agent.actor_loss(state.actor, state.critic, state, b))
+    pa = state.actor
+    for _ in range(50):
+        pa = jax.tree.map(lambda p, g: p - 1e-2 * g, pa, grad(pa, state.critic, state, b))
+    assert float(agent.actor_loss(pa, state.critic, state, b)) < l0
+
+
+def test_sac_temperature_is_tuned():
+    agent = sac.make_sac(5, 3, 2)
+    state = agent.init(jax.random.PRNGKey(4))
+    b = batch(jax.random.PRNGKey(5))
+    step = jax.jit(agent.update)
+    for i in range(40):
+        state, m = step(state, b, jax.random.PRNGKey(i))
+    assert float(m["alpha"]) != 1.0 and np.isfinite(float(m["alpha"]))
+    assert int(state.steps) == 40
+
+
+def test_epsilon_gaussian_eq_4_9():
+    a = jnp.full((20000, 2), 0.5)
+    out = np.asarray(explore.epsilon_gaussian(jax.random.PRNGKey(0), a, 0.2, 0.05))
+    noisy = np.all(np.abs(out - 0.5) < 0.3, axis=1)
+    assert abs(noisy.mean() - (0.8 + 0.2 * 0.3 ** 2)) < 0.02  # uniform lands near 0.5 too
+    assert abs(np.std(out[noisy][:, 0]) - 0.05) < 0.01
+    assert np.all(np.abs(out) <= 1.0)
+    det = np.asarray(explore.epsilon_gaussian(jax.random.PRNGKey(1), a, 0.0, 0.0))
+    np.testing.assert_allclose(det, 0.5)
+
+
+def test_adaptive_exploration_parameters():
+    S = jnp.array([0.0, 0.5, 1.0])
+    eps, sigma = ddpg.make_ddpg(5, 3, 2).exploration(S, 0, jnp.bool_(True))
+    np.testing.assert_allclose(eps, [0.2, 0.1, 0.0]); np.testing.assert_allclose(sigma, [0.05, 0.025, 0.0])
+    eps, sigma = ddpg.make_ddpg(5, 3, 2).exploration(S, 0, jnp.bool_(False))
+    np.testing.assert_allclose(eps, 0.2); np.testing.assert_allclose(sigma, 0.05)
+    agent = sac.make_sac(5, 3, 2)
+    np.testing.assert_allclose(agent.exploration(S, 0, jnp.bool_(True)), [1.0, 0.5, 0.0])
+    state = agent.init(jax.random.PRNGKey(0))
+    obs, goal = jnp.ones((4, 5)), jnp.ones((4, 3))
+    mean_action = agent.act(state, obs, goal, None)
+    # std scaled to 0 (a mastered subgoal, Eq. 4.11) is the mean action
+    np.testing.assert_allclose(agent.act(state, obs, goal, jax.random.PRNGKey(1), jnp.zeros(4)),
+                               mean_action, atol=1e-6)
+    assert not np.allclose(agent.act(state, obs, goal, jax.random.PRNGKey(1), jnp.ones(4)), mean_action)
