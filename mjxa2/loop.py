@@ -231,7 +231,12 @@ def make_train(env: GoalEnv, agent, cfg: RunConfig):
 
 def vmapped(env: GoalEnv, agent, cfg: RunConfig):
     """``init(keys[M], hp[M])`` and ``train_epoch(ts[M])``, jitted over a leading member axis;
-    ``train_epoch`` donates its input so the buffers are updated in place."""
+    ``train_epoch`` donates its input so the buffers are updated in place.
+
+    ``init`` maps over members one at a time (``lax.map``) rather than vmapping: on the CPU,
+    several batched QR decompositions in one program (the orthogonal initialisers of twin
+    critics) were seen to deadlock (jax 0.10.2); initialisation runs once, so nothing is lost.
+    """
     init, train_epoch = make_train(env, agent, cfg)
-    return (jax.jit(jax.vmap(init)),
+    return (jax.jit(lambda keys, hp: jax.lax.map(lambda a: init(*a), (keys, hp))),
             jax.jit(jax.vmap(train_epoch), donate_argnums=0))

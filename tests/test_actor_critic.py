@@ -1,12 +1,15 @@
 """DDPG and SAC: updates lower the TD loss on a fixed batch, the actor climbs the critic,
-ε-Gaussian and the SAC std scaling behave as Eq. 4.9–4.11 say."""
+ε-Gaussian and the SAC std scaling behave as Eq. 4.9–4.11 say, and both run vmapped in the
+loop on a continuous probe task."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from flax import struct
 
-from mjxa2 import explore
+from envs_mjx.core import GoalEnv, State
+from mjxa2 import explore, loop, sweep
 from mjxa2.agents import ddpg, sac
 from mjxa2.replay import Transition
 
@@ -87,3 +90,59 @@ def test_adaptive_exploration_parameters():
     np.testing.assert_allclose(agent.act(state, obs, goal, jax.random.PRNGKey(1), jnp.zeros(4)),
                                mean_action, atol=1e-6)
     assert not np.allclose(agent.act(state, obs, goal, jax.random.PRNGKey(1), jnp.ones(4)), mean_action)
+
+
+@struct.dataclass
+class _Point:
+    pos: jax.Array
+    waypoint: jax.Array
+    goal: jax.Array
+
+
+class PointChain(GoalEnv):
+    """Test-only continuous probe: a point moved by 0.1·a in the unit square; subgoals: a
+    waypoint, then the goal."""
+
+    obs_size, goal_size, num_subgoals, num_actions, distance_threshold = 2, 2, 2, 0, 0.1
+    episode_length = 12
+    action_size = 2
+    backend = "jax"
+
+    def __init__(self):
+        super().__init__(None)
+
+    def _state(self, p):
+        obs = {"observation": p.pos, "achieved_goal": p.pos, "desired_goal": p.goal}
+        zero = jnp.float32(0.0)
+        return State(pipeline_state=p, obs=obs, reward=zero, done=zero, metrics={}, info={})
+
+    def reset(self, key):
+        k1, k2, k3 = jax.random.split(key, 3)
+        return self._state(_Point(*(jax.random.uniform(k, (2,)) for k in (k1, k2, k3))))
+
+    def step(self, state, action):
+        p = state.pipeline_state
+        p = p.replace(pos=jnp.clip(p.pos + 0.1 * action, 0.0, 1.0))
+        return self._state(p).replace(reward=self.compute_reward(p.pos, p.goal))
+
+    def subgoals(self, state):
+        return jnp.stack([state.pipeline_state.waypoint, state.pipeline_state.goal])
+
+
+@pytest.mark.parametrize("name", ["ddpg", "sac"])
+def test_runs_vmapped_in_the_loop(name):
+    """Several members (seeds × variants) in one program; once hung in the twin critics'
+    batched orthogonal initialisation on the CPU (see loop.vmapped)."""
+    env = PointChain()
+    agent = MAKERS[name](env.obs_size, env.goal_size, env.action_size)
+    cfg = loop.RunConfig(cycles=2, episodes=4, updates_per_cycle=4, batch_size=16,
+                         buffer_capacity=1200, test_episodes=4)
+    init, epoch = loop.vmapped(env, agent, cfg)
+    ms = sweep.members([0, 1], {"variant": ["ad", "adae"]}, {"eta": 0.75, "tau_s": 0.3, "lr": 1e-3})
+    ts, m = epoch(init(*sweep.member_inputs(ms)))
+    assert ts.buffer.action.shape[-1] == 2 and ts.buffer.action.dtype == jnp.float32
+    assert np.all(np.isfinite(np.asarray(m["loss"]))) and m["subgoal_success"].shape == (4, 2)
+    stored = np.asarray(ts.buffer.action[:, :8])
+    assert np.all(np.abs(stored) <= 1.0) and stored.std() > 0.05
+    p = jax.tree.leaves(ts.agent.actor)[0]
+    assert not np.allclose(p[0], p[1])  # members start from their own keys
