@@ -90,8 +90,9 @@ def validate(args) -> dict:
         fail(f"unknown variant {args.variant!r}; valid variants: {', '.join(a2.VARIANTS)}")
     if args.success_average not in explore.AVERAGES:
         fail(f"unknown --success-average {args.success_average!r}; valid: {', '.join(explore.AVERAGES)}")
-    if args.subgoal_eval not in ("chain", "direct"):
-        fail(f"unknown --subgoal-eval {args.subgoal_eval!r}; valid: chain, direct")
+    from mjxa2.loop import SUBGOAL_EVALS
+    if args.subgoal_eval not in SUBGOAL_EVALS:
+        fail(f"unknown --subgoal-eval {args.subgoal_eval!r}; valid: {', '.join(SUBGOAL_EVALS)}")
     if args.her not in replay.STRATEGIES:
         fail(f"unknown --her {args.her!r}; valid: {', '.join(replay.STRATEGIES)}")
     for name, value in (("eta", args.eta), ("tau_s", args.tau_s), ("lr", args.lr)):

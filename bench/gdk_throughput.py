@@ -14,6 +14,7 @@ time after the first (compiling) epoch; compile time reported separately.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -55,10 +56,11 @@ def env_rate(env, n: int, reps: int = 3) -> float:
     return n * T / best
 
 
-def loop_rate(env, seeds: int, epochs: int) -> dict:
+def loop_rate(env, seeds: int, epochs: int, cfg: loop.RunConfig) -> dict:
     agent = dqn.make_dqn(env.obs_size, env.goal_size, env.num_actions)
-    init, train_epoch = loop.vmapped(env, agent, loop.RunConfig(variant="adae"))
-    ms = sweep.members(list(range(seeds)), {}, {"eta": 0.75, "tau_s": 0.3, "lr": 1e-3})
+    init, train_epoch = loop.vmapped(env, agent, cfg)
+    ms = sweep.members(list(range(seeds)), {},
+                       {"variant": "adae", "eta": 0.75, "tau_s": 0.3, "lr": 1e-3})
     t = time.perf_counter()
     ts = init(*sweep.member_inputs(ms))
     ts, m = train_epoch(ts)
@@ -73,7 +75,7 @@ def loop_rate(env, seeds: int, epochs: int) -> dict:
     steps = int(np.sum(ts.env_steps)) - steps0
     return {"seeds": seeds, "epochs_timed": epochs, "env_steps": steps, "wall_s": round(wall, 3),
             "env_steps_per_s": round(steps / wall, 1),
-            "updates_per_s": round(seeds * epochs * 50 * 640 / wall, 1),
+            "updates_per_s": round(seeds * epochs * cfg.cycles * cfg.updates_per_cycle / wall, 1),
             "first_epoch_s_incl_compile": round(first, 2),
             "success_after": [round(float(x), 3) for x in np.asarray(m["success"])[:8]]}
 
@@ -85,20 +87,24 @@ def main():
     p.add_argument("--seeds", default="1,8,64")
     p.add_argument("--epochs", type=int, default=1)
     p.add_argument("--out", default=str(Path(__file__).parent / "results"))
+    p.add_argument("--smoke", action="store_true", help="tiny schedule (a check, not a number)")
     args = p.parse_args()
+    cfg = (loop.RunConfig(cycles=2, episodes=4, updates_per_cycle=8, buffer_capacity=4000,
+                          test_episodes=4) if args.smoke else loop.RunConfig())
 
     env = envs_mjx.make(args.task)
     dev = jax.devices()[0]
     card = dev.device_kind.replace(" ", "_")
     result = {"task": args.task, "device": dev.device_kind, "platform": dev.platform,
               "n_devices": jax.device_count(), "jax": jax.__version__,
-              "date": time.strftime("%Y-%m-%d"), "env": [], "loop": []}
+              "date": time.strftime("%Y-%m-%d"), "schedule": dataclasses.asdict(cfg),
+              "env": [], "loop": []}
     for n in (int(x) for x in args.envs.split(",")):
         r = env_rate(env, n)
         result["env"].append({"batch": n, "env_steps_per_s": round(r, 1)})
         print(f"env  batch {n:6d}: {r:14,.0f} env steps/s", flush=True)
     for s in (int(x) for x in args.seeds.split(",")):
-        r = loop_rate(env, s, args.epochs)
+        r = loop_rate(env, s, args.epochs, cfg)
         result["loop"].append(r)
         print(f"loop seeds {s:3d}: {r['env_steps_per_s']:10,.0f} env steps/s, "
               f"{r['updates_per_s']:10,.0f} updates/s (first epoch incl. compile "

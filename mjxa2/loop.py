@@ -21,6 +21,9 @@ from envs_mjx.core import GoalEnv
 from mjxa2 import a2, explore, replay
 
 
+SUBGOAL_EVALS = ("chain", "direct")
+
+
 @dataclasses.dataclass(frozen=True)
 class RunConfig:
     """Schedule and replay settings (thesis 4.3.1; original-code-notes.md)."""
@@ -183,9 +186,9 @@ def make_train(env: GoalEnv, agent, cfg: RunConfig):
                    "train_success": jnp.mean(ro.reached_final)}
         return ts, metrics
 
-    SUBGOAL_EVALS = ("chain", "direct")
     if cfg.subgoal_eval not in SUBGOAL_EVALS:
-        raise ValueError(f"unknown subgoal_eval {cfg.subgoal_eval!r}; valid: chain, direct")
+        raise ValueError(f"unknown subgoal_eval {cfg.subgoal_eval!r}; "
+                         f"valid: {', '.join(SUBGOAL_EVALS)}")
 
     def evaluate(agent_state, key):
         """Greedy tests: ``test_episodes`` final-goal episodes without demonstrations (the

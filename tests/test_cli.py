@@ -43,6 +43,7 @@ def fails(capsys, argv, match):
     (["--grid", "gamma=0.9"], "NAME in eta, tau_s, lr"),
     (["--her", "past"], "valid: future, final, episode, random"),
     (["--success-average", "median"], "valid: polyak, mean"),
+    (["--subgoal-eval", "all"], "valid: chain, direct"),
     (["--resume"], "--resume needs --out"),
     (["--epochs", "0"], "--epochs must be >= 1"),
     (["--seeds", "x"], "invalid int value"),
@@ -109,3 +110,14 @@ def test_eval_reads_the_committed_gpu_run(tmp_path, capsys):
     assert eval_cli.main([str(run), "--figure", str(tmp_path / "f.png")]) == 0
     rows = [l for l in capsys.readouterr().out.splitlines() if "variant=" in l]
     assert [r.split()[1].split("=")[1] for r in rows] == ["vanilla", "ad", "adae"]
+
+
+def test_throughput_bench_runs(tmp_path):
+    r = subprocess.run([sys.executable, str(ROOT / "bench" / "gdk_throughput.py"), "--smoke",
+                        "--envs", "1,16", "--seeds", "1,2", "--out", str(tmp_path)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    (out,) = tmp_path.glob("gdk_throughput_*.json")
+    res = json.loads(out.read_text())
+    assert [e["batch"] for e in res["env"]] == [1, 16] and [l["seeds"] for l in res["loop"]] == [1, 2]
+    assert all(l["env_steps_per_s"] > 0 for l in res["loop"])

@@ -50,6 +50,8 @@ def test_shapes_and_no_retracing(setup):
     steps = np.asarray(ts.env_steps)
     assert np.all(steps <= 3 * TINY.cycles * TINY.episodes * env.episode_length) and np.all(steps > 0)
     assert np.all(np.isfinite(np.asarray(m["loss"])))
+    # chain (demonstration-mode) tests: reaching subgoal i+1 requires reaching subgoal i
+    assert np.all(np.diff(np.asarray(m["subgoal_success"]), axis=-1) <= 1e-6)
     # the buffer holds 3 epochs × 3 cycles × 4 episodes (it has room for 100)
     assert np.all(np.asarray(ts.buffer.n_filled) == 36)
     # seeds differ: the two members did not learn the same network
