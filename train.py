@@ -106,6 +106,8 @@ def validate(args) -> dict:
                              ("--checkpoint-every", args.checkpoint_every, 0)):
         if value < low:
             fail(f"{name} must be >= {low}, got {value}")
+    if args.buffer < 1:
+        fail(f"--buffer must be >= 1 transition, got {args.buffer:g}")
     if args.epochs is not None and args.epochs < 1:
         fail(f"--epochs must be >= 1, got {args.epochs}")
     try:

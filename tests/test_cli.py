@@ -46,6 +46,7 @@ def fails(capsys, argv, match):
     (["--subgoal-eval", "all"], "valid: chain, direct"),
     (["--resume"], "--resume needs --out"),
     (["--epochs", "0"], "--epochs must be >= 1"),
+    (["--buffer", "0"], "--buffer must be >= 1"),
     (["--seeds", "x"], "invalid int value"),
 ])
 def test_bad_input(capsys, argv, match):
