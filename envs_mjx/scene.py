@@ -1,0 +1,245 @@
+"""The MJX gripper scene shared by the manipulation tasks (thesis 4.3; original-code-notes.md).
+
+A table top, a floating parallel-jaw gripper and the task's objects, in the authors' frame
+(table top z = 0.16, 0.03 m blocks resting at z = 0.175, gripper start (−0.52, 0, 0.25),
+workspace x ∈ [−0.67, −0.37], y ∈ [−0.20, 0.20], z ∈ [0.175, 0.55]). The Kuka arm of the
+original is replaced by what the policy actually commands: a Cartesian displacement of the
+gripper tip and a finger width.
+
+* **Gripper**: a free body welded to a mocap body (Fetch-style). Each control step the mocap
+  target is the current tip position plus ``a[:3] · max_move`` clipped to the workspace, reached
+  by linear interpolation over the substeps (no impulse on a held block). Two slide fingers
+  under position control (kp 300): the target pad distance from the centre is
+  ``(a[3] + 1) / 2 · 0.035``, so the finger width (pad to pad) lies in [0, 0.07] and reads
+  0.03 when a block is held. The gripper's origin is the grasp centre ("tip").
+* **Geoms chosen for MJX speed**: the table is a plane (plane–box is the cheapest box
+  contact), fingers are capsules (capsule–box, not the costly box–box), blocks stay boxes (flat
+  faces for stacking). contype/conaffinity bits keep the candidate pairs to the ones that
+  matter: 1 static (table, chest walls), 2 movable objects, 4 fingers; fingers touch objects
+  only (the workspace floor keeps them off the table), the gripper body touches nothing.
+* **Options**: timestep 0.004 s × 10 substeps = 0.04 s per control step, Fetch's control
+  period (0.002 × 20); 0.004 s holds grasps and stacks as well as 0.002 s (DESIGN.md) at half
+  the physics cost. 5 substeps (0.02 s) were tried: at ``max_move`` 0.05 m the weld cannot follow
+  2.5 m/s (the tip covered 0.029 m per full step) and a held block is shaken; at 0.04 s the tip
+  covers ≈ 0.036 m per full step. Pyramidal cones, condim 3, friction 1, 4 solver / 8
+  line-search iterations, dense Jacobian, Euler with eulerdamp, frictionloss and contact
+  override off. The authors' PyBullet setting (0.002 × 20 × 5 = 0.2 s per step, a Kuka arm
+  in the loop) is not reproduced: a mocap gripper needs no arm settling time.
+
+:class:`GripperEnv` is the base of every task: it builds the model from the task's MJCF
+snippet, steps the physics, and reads the gripper and object states the observations need.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from envs_mjx.core import GoalEnv, State
+
+TABLE_Z = 0.16
+BLOCK_HALF = 0.015
+BLOCK_Z = TABLE_Z + BLOCK_HALF          # 0.175, a block resting on the table
+GRIPPER_START = (-0.52, 0.0, 0.25)
+WORKSPACE_LO = (-0.67, -0.20, BLOCK_Z)
+WORKSPACE_HI = (-0.37, 0.20, 0.55)
+FINGER_MAX = 0.035                      # pad distance from the centre when fully open
+FINGER_RADIUS = 0.008
+COLORS = ("0.2 0.3 0.9 1", "0.2 0.8 0.3 1", "0.9 0.2 0.2 1", "0.9 0.8 0.2 1")
+
+# contype / conaffinity bits: static, movable objects, fingers
+STATIC, OBJECT, FINGER = 1, 2, 4
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneConfig:
+    """Physics settings shared by the gripper tasks (see the module docstring)."""
+
+    timestep: float = 0.004
+    """physics timestep (s)"""
+    substeps: int = 10
+    """physics steps per control step"""
+    max_move: float = 0.05
+    """largest tip displacement per control step (m), the authors' a[:3] · 0.05"""
+    iterations: int = 4
+    """constraint solver iterations"""
+    ls_iterations: int = 8
+    """line-search iterations"""
+    block_mass: float = 0.05
+    """kg per block"""
+
+
+def block_xml(name: str, pos, color: str = COLORS[0], half: float = BLOCK_HALF,
+              mass: float = 0.05) -> str:
+    """A free box that collides with the table, other objects and the fingers."""
+    x, y, z = pos
+    return (f'<body name="{name}" pos="{x} {y} {z}"><freejoint name="{name}"/>'
+            f'<geom name="{name}" type="box" size="{half} {half} {half}" mass="{mass}" '
+            f'rgba="{color}" contype="{OBJECT}" conaffinity="{STATIC | OBJECT | FINGER}"/></body>')
+
+
+def scene_xml(objects: str, cfg: SceneConfig, extra: str = "") -> str:
+    """The full MJCF: options, table, gripper (+ mocap weld, finger actuators), ``objects``
+    (bodies inside the worldbody) and ``extra`` (top-level elements, e.g. more actuators)."""
+    gx, gy, gz = GRIPPER_START
+    r = FINGER_RADIUS
+    finger = (f'type="capsule" size="{r} 0.015" mass="0.02" rgba="0.3 0.3 0.3 1" '
+              f'contype="{FINGER}" conaffinity="{OBJECT}" friction="1 0.005 0.0001"')
+    return f"""
+<mujoco model="mjxa2_gripper">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{cfg.timestep}" iterations="{cfg.iterations}"
+          ls_iterations="{cfg.ls_iterations}" cone="pyramidal" jacobian="dense">
+    <flag eulerdamp="disable" frictionloss="disable" override="disable"/>
+  </option>
+  <visual><global offwidth="640" offheight="480"/></visual>
+  <default><geom condim="3" friction="1 0.005 0.0001"/></default>
+  <worldbody>
+    <light pos="-0.5 0 1.2" dir="0 0 -1" diffuse="0.8 0.8 0.8"/>
+    <camera name="front" pos="0.05 0 0.55" xyaxes="0 1 0 -0.5 0 0.87"/>
+    <camera name="side" pos="-0.52 -0.65 0.45" xyaxes="1 0 0 0 0.5 0.87"/>
+    <geom name="table" type="plane" pos="-0.52 0 {TABLE_Z}" size="0.3 0.35 0.01"
+          rgba="0.75 0.65 0.5 1" contype="{STATIC}" conaffinity="0"/>
+    <body name="mocap" mocap="true" pos="{gx} {gy} {gz}"/>
+    <body name="gripper" pos="{gx} {gy} {gz}">
+      <freejoint name="gripper"/>
+      <geom name="palm" type="box" size="0.012 0.05 0.01" pos="0 0 0.045" mass="0.2"
+            rgba="0.4 0.4 0.4 1" contype="0" conaffinity="0"/>
+      <body name="finger_l">
+        <joint name="finger_l" type="slide" axis="0 1 0" range="0 {FINGER_MAX}" damping="5"
+               armature="0.001"/>
+        <geom name="finger_l" pos="0 {r} 0.01" {finger}/>
+      </body>
+      <body name="finger_r">
+        <joint name="finger_r" type="slide" axis="0 -1 0" range="0 {FINGER_MAX}" damping="5"
+               armature="0.001"/>
+        <geom name="finger_r" pos="0 {-r} 0.01" {finger}/>
+      </body>
+    </body>
+    {objects}
+  </worldbody>
+  <equality><weld body1="mocap" body2="gripper" solref="0.01 1"/></equality>
+  <actuator>
+    <position name="finger_l" joint="finger_l" kp="300" ctrlrange="0 {FINGER_MAX}"/>
+    <position name="finger_r" joint="finger_r" kp="300" ctrlrange="0 {FINGER_MAX}"/>
+  </actuator>
+  {extra}
+</mujoco>"""
+
+
+class GripperEnv(GoalEnv):
+    """Base of the gripper tasks: builds ``mj_model`` / ``sys`` from :meth:`objects_xml`, steps
+    the physics, reads states. Subclasses set the GoalEnv attributes and write reset/step/obs.
+
+    Action (4): tip displacement (3, scaled by ``max_move``) and finger opening (1), in [−1, 1].
+    """
+
+    num_actions = 0
+
+    def __init__(self, config, scene: SceneConfig):
+        super().__init__(config)
+        self.scene = scene
+        xml = scene_xml(self.objects_xml(), scene, self.extra_xml())
+        self.mj_model = mujoco.MjModel.from_xml_string(xml)
+        self.sys = mjx.put_model(self.mj_model)
+        m = self.mj_model
+        self._gripper_qpos = m.jnt_qposadr[m.joint("gripper").id]
+        self._gripper_qvel = m.jnt_dofadr[m.joint("gripper").id]
+        self._finger_qpos = np.array([m.jnt_qposadr[m.joint(f).id] for f in ("finger_l", "finger_r")])
+        self._finger_qvel = np.array([m.jnt_dofadr[m.joint(f).id] for f in ("finger_l", "finger_r")])
+        self._lo, self._hi = jnp.array(WORKSPACE_LO), jnp.array(WORKSPACE_HI)
+
+    # --- hooks for subclasses ------------------------------------------------------------------
+    def objects_xml(self) -> str:
+        return ""
+
+    def extra_xml(self) -> str:
+        return ""
+
+    # --- brax Env API --------------------------------------------------------------------------
+    @property
+    def action_size(self) -> int:
+        return 4
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    @property
+    def dt(self) -> float:
+        return self.scene.timestep * self.scene.substeps
+
+    # --- physics -------------------------------------------------------------------------------
+    def free_joint(self, name: str) -> tuple[int, int]:
+        """(qpos address, qvel address) of a free joint."""
+        j = self.mj_model.joint(name).id
+        return int(self.mj_model.jnt_qposadr[j]), int(self.mj_model.jnt_dofadr[j])
+
+    def physics_reset(self, qpos: jax.Array) -> mjx.Data:
+        """A resting ``mjx.Data`` at ``qpos`` (gripper pose included), mocap at the tip."""
+        data = mjx.make_data(self.sys)
+        tip = qpos[self._gripper_qpos:self._gripper_qpos + 3]
+        ctrl = jnp.full(self.mj_model.nu, FINGER_MAX)
+        data = data.replace(qpos=qpos, mocap_pos=data.mocap_pos.at[0].set(tip), ctrl=ctrl)
+        return mjx.forward(self.sys, data)
+
+    def initial_qpos(self) -> jax.Array:
+        """``qpos0`` of the model (bodies where the MJCF puts them), fingers open."""
+        q = jnp.asarray(self.mj_model.qpos0)
+        return q.at[self._finger_qpos].set(FINGER_MAX)
+
+    def physics_step(self, data: mjx.Data, action: jax.Array) -> mjx.Data:
+        """One control step: mocap target = tip + a[:3]·max_move (clipped to the workspace),
+        interpolated over the substeps; finger targets (a[3] + 1)/2 · 0.035."""
+        a = jnp.clip(action, -1.0, 1.0)
+        start = data.mocap_pos[0]
+        target = jnp.clip(self.tip_pos(data) + a[:3] * self.scene.max_move, self._lo, self._hi)
+        fingers = jnp.full(self.mj_model.nu, (a[3] + 1.0) * 0.5 * FINGER_MAX)
+        data = data.replace(ctrl=fingers)
+        n = self.scene.substeps
+
+        def sub(i, d):
+            frac = (i + 1.0) / n
+            d = d.replace(mocap_pos=d.mocap_pos.at[0].set(start + frac * (target - start)))
+            return mjx.step(self.sys, d)
+
+        return jax.lax.fori_loop(0, n, sub, data)
+
+    # --- state readers -------------------------------------------------------------------------
+    def tip_pos(self, data: mjx.Data) -> jax.Array:
+        return data.qpos[self._gripper_qpos:self._gripper_qpos + 3]
+
+    def finger_width(self, data: mjx.Data) -> jax.Array:
+        return jnp.sum(data.qpos[self._finger_qpos])[None]
+
+    def gripper_obs(self, data: mjx.Data) -> jax.Array:
+        """(8): tip xyz, finger width, tip velocity, finger width velocity."""
+        v = data.qvel[self._gripper_qvel:self._gripper_qvel + 3]
+        return jnp.concatenate([self.tip_pos(data), self.finger_width(data), v,
+                                jnp.sum(data.qvel[self._finger_qvel])[None]])
+
+    def object_obs(self, data: mjx.Data, joint: str) -> jax.Array:
+        """(16) for a free object: xyz, tip − xyz, quaternion, tip − object linear velocity,
+        −angular velocity (the gripper does not rotate)."""
+        qa, va = self.free_joint(joint)
+        pos, quat = data.qpos[qa:qa + 3], data.qpos[qa + 3:qa + 7]
+        v_tip = data.qvel[self._gripper_qvel:self._gripper_qvel + 3]
+        return jnp.concatenate([pos, self.tip_pos(data) - pos, quat,
+                                v_tip - data.qvel[va:va + 3], -data.qvel[va + 3:va + 6]])
+
+    def object_pos(self, data: mjx.Data, joint: str) -> jax.Array:
+        qa, _ = self.free_joint(joint)
+        return data.qpos[qa:qa + 3]
+
+    def physics_fault(self, state: State) -> jax.Array:
+        """Non-finite physics, or a body absurdly far from the table (> 2 m) or fast (> 50 m/s)."""
+        d = state.pipeline_state
+        finite = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
+        far = jnp.any(jnp.abs(d.xpos - jnp.array([-0.52, 0.0, TABLE_Z])) > 2.0)
+        fast = jnp.any(jnp.abs(d.qvel) > 50.0)
+        return ~finite | far | fast

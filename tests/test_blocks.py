@@ -1,0 +1,99 @@
+"""BlockStack on MJX (CPU): shapes, goal/reward consistency, the subgoal chain, physics faults,
+and a scripted controller that stacks both blocks — proof that the task is solvable, the
+subgoals are right and grasps hold in MJX."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs_mjx
+from envs_mjx import scene
+
+N = 8
+
+
+@pytest.fixture(scope="module")
+def env():
+    return envs_mjx.make("block_stack")
+
+
+@pytest.fixture(scope="module")
+def scripted(env):
+    """One compiled program: N resets and a 50-step scripted rollout, with per-step subgoal
+    hits, final-goal hits, rewards and faults."""
+    def run(key):
+        s0 = jax.vmap(env.reset)(jax.random.split(key, N))
+
+        def body(s, _):
+            nxt = jax.vmap(env.step)(s, jax.vmap(env.scripted_action)(s))
+            sg = jax.vmap(env.subgoals)(nxt)
+            ag = nxt.obs["achieved_goal"]
+            hit = env.goal_achieved(ag[:, None], sg)
+            final = env.goal_achieved(ag, nxt.obs["desired_goal"])
+            reward_ok = nxt.reward == env.compute_reward(ag, nxt.obs["desired_goal"])
+            return nxt, (hit, final, reward_ok, jax.vmap(env.physics_fault)(nxt), sg)
+
+        last, out = jax.lax.scan(body, s0, None, length=env.episode_length)
+        return s0, last, out
+
+    return jax.jit(run)(jax.random.PRNGKey(0))
+
+
+def test_reset_shapes_and_layout(env, scripted):
+    s0, _, _ = scripted
+    assert (env.obs_size, env.goal_size, env.num_subgoals, env.action_size) == (40, 10, 4, 4)
+    assert s0.obs["observation"].shape == (N, 40)
+    for k in ("achieved_goal", "desired_goal"):
+        assert s0.obs[k].shape == (N, 10) and s0.obs[k].dtype == jnp.float32
+    assert all(bool(jnp.all(jnp.isfinite(v))) for v in s0.obs.values())
+    blocks = np.asarray(s0.obs["achieved_goal"][:, :6]).reshape(N, 2, 3)
+    np.testing.assert_allclose(blocks[..., 2], scene.BLOCK_Z, atol=1e-3)
+    assert np.all(np.linalg.norm(blocks[:, 0, :2] - blocks[:, 1, :2], axis=-1) >= 0.06)
+    targets = np.asarray(s0.info["targets"])
+    base = targets[np.arange(N), np.asarray(s0.info["order"])[:, 0]]
+    assert np.all(np.linalg.norm(blocks[..., :2] - base[:, None, :2], axis=-1) >= 0.08)
+    # the stack: same xy, 0.03 apart, in the random order
+    np.testing.assert_allclose(targets[:, 0, :2], targets[:, 1, :2])
+    assert np.allclose(np.abs(targets[:, 0, 2] - targets[:, 1, 2]), 0.03)
+    assert len({tuple(o) for o in np.asarray(s0.info["order"])}) == 2  # both orders drawn
+
+
+def test_subgoal_chain(env, scripted):
+    s0, _, _ = scripted
+    sg = jax.vmap(env.subgoals)(s0)
+    assert sg.shape == (N, 4, 10)
+    np.testing.assert_allclose(sg[:, -1], s0.obs["desired_goal"])
+    first = np.asarray(s0.info["order"])[:, 0]
+    blocks = np.asarray(s0.obs["achieved_goal"][:, :6]).reshape(N, 2, 3)
+    # pick 1: the tip at the first block of the order, nothing moved yet
+    np.testing.assert_allclose(sg[:, 0, 6:9], blocks[np.arange(N), first])
+    np.testing.assert_allclose(sg[:, 0, :6], blocks.reshape(N, 6))
+    np.testing.assert_allclose(sg[:, :, 9], 0.03)
+
+
+def test_rewards_match_compute_reward(scripted):
+    _, _, (_, _, reward_ok, _, _) = scripted
+    assert bool(jnp.all(reward_ok))
+
+
+def test_scripted_controller_stacks(scripted):
+    _, last, (hit, final, _, faults, _) = scripted
+    hit, final = np.asarray(hit), np.asarray(final)          # (T, N, I), (T, N)
+    solved = final.any(axis=0)
+    assert solved.sum() >= N - 1, solved
+    assert not bool(jnp.any(faults))
+    # each subgoal of the chain is reached, in order, in the solved episodes
+    first_hit = np.where(hit.any(axis=0), hit.argmax(axis=0), 10**6)   # (N, I)
+    assert np.all(np.diff(first_hit[solved], axis=1) > 0), first_hit
+
+
+def test_physics_fault_flags_corrupted_state(env, scripted):
+    s0, _, _ = scripted
+    one = jax.tree.map(lambda x: x[0], s0)
+    assert not bool(env.physics_fault(one))
+    d = one.pipeline_state
+    bad = one.replace(pipeline_state=d.replace(qpos=d.qpos.at[10].set(jnp.nan)))
+    assert bool(env.physics_fault(bad))
+    far = one.replace(pipeline_state=d.replace(xpos=d.xpos.at[2, 0].set(30.0)))
+    assert bool(env.physics_fault(far))
