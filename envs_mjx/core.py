@@ -11,7 +11,11 @@ Besides ``reset(key)`` / ``step(state, action)`` every task provides pure, vmapp
 * ``goal_achieved(achieved_goal, desired_goal)``: the threshold test δ_d behind that reward;
 * ``subgoals(state)``: the abstract demonstration, the chain of I subgoals (thesis 4.2.3),
   shape ``(I, goal_size)``; the last one is the final goal;
-* ``final_goal(state)``: the desired goal of the task.
+* ``final_goal(state)``: the desired goal of the task;
+* ``physics_fault(state)``: whether a (stepped) state is broken — by default any leaf of
+  ``state.obs`` non-finite or beyond ±``fault_limit``; simulator tasks also check their
+  ``qpos``/``qvel``. The training loop freezes a faulted env at its last good state, drops the
+  episode from the replay buffer and counts it (``mjxa2.loop``).
 
 HER only needs the first two on stored data, so relabelling never touches the simulator.
 """
@@ -44,6 +48,8 @@ class GoalEnv(Env, abc.ABC):
     num_actions: int
     #: Euclidean distance under which a goal counts as achieved
     distance_threshold: float
+    #: |value| of an observation beyond which the state counts as a physics fault
+    fault_limit: float = 1e4
 
     def __init__(self, config: Any):
         self.config = config
@@ -73,6 +79,14 @@ class GoalEnv(Env, abc.ABC):
 
     def final_goal(self, state: State) -> jax.Array:
         return state.obs["desired_goal"]
+
+    def physics_fault(self, state: State) -> jax.Array:
+        """Bool scalar: the state left the finite, sane range (NaN, ±inf or an observation
+        beyond ±``fault_limit``). Override to also check the simulator state, calling super."""
+        # |NaN| <= limit is False, so this also catches NaN and ±inf
+        ok = [jnp.all(jnp.abs(jnp.asarray(x, jnp.float32)) <= self.fault_limit)
+              for x in jax.tree.leaves(state.obs)]
+        return ~jnp.all(jnp.stack(ok))
 
     def oracle_solvable(self, state: State) -> jax.Array | None:
         """Whether an optimal controller reaches the final goal within ``episode_length`` steps

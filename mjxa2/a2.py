@@ -47,13 +47,14 @@ def episode_rows(goal_idx: jax.Array, goals: jax.Array, length: jax.Array,
         that reached earlier subgoals are relabelled to the later one; otherwise rows are the
         disjoint segments.
     Returns ``(start[R], end[R], goal[R, g], n_rows)`` with R = ``num_subgoals``; row r covers
-    subgoal ``goal_idx[0] + r``.
+    subgoal ``goal_idx[0] + r``. An episode of length 0 (dropped, e.g. a physics fault) has no
+    row.
     """
     t = jnp.arange(goal_idx.shape[0])
     valid = t < length
     first = goal_idx[0]
     last = goal_idx[jnp.maximum(length - 1, 0)]
-    n_rows = last - first + 1
+    n_rows = jnp.where(length > 0, last - first + 1, 0)
     r = jnp.arange(num_subgoals)
     k = first + r
     # end of the segment of subgoal k: one past the last valid step that pursued it

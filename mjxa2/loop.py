@@ -6,6 +6,18 @@ the replay buffer, then the gradient steps (``lax.scan``). Everything a run need
 (networks, optimiser, normaliser, buffer, success estimates, RNG) is in :class:`TrainState`, and
 the plain-number hyper-parameters of :class:`HParams` are leaves of it, so ``jax.vmap`` over a
 leading axis runs seeds × grid values as one program.
+
+Physics faults: a step whose new state ``env.physics_fault`` flags (non-finite, or out of the
+workspace) is discarded — the env stays frozen at its last good state, inactive for the rest
+of the rollout, so no NaN reaches the outputs — and the whole episode is marked ``faulted``.
+Training drops faulted episodes: their slot gets length 0 and no trajectory row (its good
+prefix stays there, but only the reset state is ever read, as a ``random`` HER goal), the
+normaliser does not see them, ``env_steps`` does not count them, ``train_success`` counts them
+as failures, and the epoch metric ``physics_faults`` sums them over the epoch's cycles.
+Evaluation counts faulted test episodes as failures for every goal and reports their number as
+``eval_physics_faults``. Every cycle (and every evaluation) starts from fresh ``reset``
+states, which is the faulted env's reset, and training carries on (no gradient step is taken
+while the buffer holds no row at all).
 """
 
 from __future__ import annotations
@@ -84,10 +96,11 @@ class Rollout(NamedTuple):
     goal_idx: jax.Array       # (E, T) subgoal index at each step
     length: jax.Array         # (E,) valid steps
     terminal: jax.Array       # (E,) ended by a real termination
-    reached: jax.Array        # (E,) the goal in force was achieved at some step
-    reached_final: jax.Array  # (E,) the final goal was achieved at some step
+    reached: jax.Array        # (E,) the goal in force was achieved at some (good) step
+    reached_final: jax.Array  # (E,) the final goal was achieved at some (good) step
     last_idx: jax.Array       # (E,) subgoal index in force after the last step
     first_state: Any          # env states after reset
+    faulted: jax.Array        # (E,) a step hit a physics fault (the episode ended before it)
 
 
 def _where_tree(mask, new, old):
@@ -101,9 +114,11 @@ def make_rollout(env: GoalEnv, agent):
     """``rollout(agent_state, key, demo[E], first_idx[E], eps_fn)``: E parallel episodes of T
     steps; ``eps_fn(t)`` gives the agent's exploration parameters per subgoal at step t (a pytree
     of ``(I, …)`` arrays; ``None``: the deterministic test policy). Envs that terminate are
-    frozen."""
+    frozen; envs whose step faults (``env.physics_fault``) are frozen at the state before that
+    step, which is not a valid step (see the module docstring)."""
     T, I = env.episode_length, env.num_subgoals
     reset, step = jax.vmap(env.reset), jax.vmap(env.step)
+    physics_fault = jax.vmap(env.physics_fault)
     subgoals = jax.vmap(env.subgoals)
 
     def rollout(agent_state, key, demo, first_idx, eps_fn=None):
@@ -113,31 +128,35 @@ def make_rollout(env: GoalEnv, agent):
         rows = jnp.arange(E)
 
         def body(carry, xs):
-            state, idx, active, reached, reached_final = carry
+            state, idx, active, faulted, reached, reached_final = carry
             t, k = xs
             sg = subgoals(state)
             goal = sg[rows, idx]
             explore = None if eps_fn is None else jax.tree.map(lambda x: x[idx], eps_fn(t))
             action = agent.act(agent_state, state.obs["observation"], goal, k, explore)
             nxt = step(state, action)
+            fault = physics_fault(nxt) & active
+            ok = active & ~fault  # a valid step: the env was running and the new state is sane
             ag = nxt.obs["achieved_goal"]
-            hit = env.goal_achieved(ag, goal) & active
-            hit_final = env.goal_achieved(ag, sg[:, I - 1]) & active
-            out = (state.obs["observation"], state.obs["achieved_goal"], action, goal, idx, active)
+            hit = env.goal_achieved(ag, goal) & ok
+            hit_final = env.goal_achieved(ag, sg[:, I - 1]) & ok
+            out = (state.obs["observation"], state.obs["achieved_goal"], action, goal, idx, ok)
             new_idx = a2.advance_subgoal(idx, hit, demo, I)
-            nxt = _where_tree(active, nxt, state)
-            active_next = active & ~(nxt.done > 0)
-            return (nxt, new_idx, active_next, reached | hit, reached_final | hit_final), out
+            nxt = _where_tree(ok, nxt, state)
+            active_next = ok & ~(nxt.done > 0)
+            return (nxt, new_idx, active_next, faulted | fault, reached | hit,
+                    reached_final | hit_final), out
 
-        init = (state0, first_idx, jnp.ones(E, bool), jnp.zeros(E, bool), jnp.zeros(E, bool))
-        (last, last_idx, active, reached, reached_final), out = jax.lax.scan(
+        no = jnp.zeros(E, bool)
+        init = (state0, first_idx, jnp.ones(E, bool), no, no, no)
+        (last, last_idx, active, faulted, reached, reached_final), out = jax.lax.scan(
             body, init, (jnp.arange(T), jax.random.split(k_act, T)))
         obs, ag, action, goal, idx, act_mask = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), out)
         obs = jnp.concatenate([obs, last.obs["observation"][:, None]], axis=1)
         ag = jnp.concatenate([ag, last.obs["achieved_goal"][:, None]], axis=1)
         length = jnp.sum(act_mask, axis=1).astype(jnp.int32)
-        return Rollout(obs, ag, action, goal, idx, length, ~active, reached, reached_final,
-                       last_idx, state0)
+        return Rollout(obs, ag, action, goal, idx, length, ~active & ~faulted, reached,
+                       reached_final, last_idx, state0, faulted)
 
     return rollout
 
@@ -165,11 +184,12 @@ def make_train(env: GoalEnv, agent, cfg: RunConfig):
         adaptive = ts.hp.adaptive > 0.5
         eps_fn = lambda t: agent.exploration(ts.success, ts.env_steps + t * E, adaptive)
         ro = rollout(ts.agent, k_roll, demo, a2.initial_subgoal(demo, I), eps_fn)
-        start, end, goal, n_rows = rows_fn(ro.goal_idx, ro.goal, ro.length)
+        length = jnp.where(ro.faulted, 0, ro.length)  # faulted episodes: no row, no step
+        start, end, goal, n_rows = rows_fn(ro.goal_idx, ro.goal, length)
         buffer = replay.insert(ts.buffer, replay.Episodes(
-            ro.obs, ro.achieved_goal, ro.action, ro.length, ro.terminal,
+            ro.obs, ro.achieved_goal, ro.action, length, ro.terminal,
             start, end, goal, n_rows))
-        seen = jnp.arange(T + 1)[None, :] <= ro.length[:, None]
+        seen = (jnp.arange(T + 1)[None, :] <= length[:, None]) & ~ro.faulted[:, None]
         agent_state = agent.observe(ts.agent, ro.obs, ro.achieved_goal, seen)
 
         def update(st, k):
@@ -178,12 +198,15 @@ def make_train(env: GoalEnv, agent, cfg: RunConfig):
                                   cfg.her_strategy, cfg.her_k)
             return agent.update(st, batch, k_update)
 
-        agent_state, m = jax.lax.scan(update, agent_state,
-                                      jax.random.split(k_upd, cfg.updates_per_cycle))
+        updated, m = jax.lax.scan(update, agent_state,
+                                  jax.random.split(k_upd, cfg.updates_per_cycle))
+        # no gradient step while the buffer has no row yet (every episode so far faulted)
+        agent_state = _where_tree(buffer.cum_rows[-1] > 0, updated, agent_state)
         ts = ts.replace(agent=agent_state, buffer=buffer, key=key,
-                        env_steps=ts.env_steps + jnp.sum(ro.length))
+                        env_steps=ts.env_steps + jnp.sum(length))
         metrics = {"loss": jnp.mean(m["loss"]), "q": jnp.mean(m["q"]),
-                   "train_success": jnp.mean(ro.reached_final)}
+                   "train_success": jnp.mean(ro.reached_final & ~ro.faulted),
+                   "physics_faults": jnp.sum(ro.faulted).astype(jnp.int32)}
         return ts, metrics
 
     if cfg.subgoal_eval not in SUBGOAL_EVALS:
@@ -192,7 +215,8 @@ def make_train(env: GoalEnv, agent, cfg: RunConfig):
 
     def evaluate(agent_state, key):
         """Greedy tests: ``test_episodes`` final-goal episodes without demonstrations (the
-        reported success), and the per-subgoal success behind AE (see ``subgoal_eval``)."""
+        reported success), and the per-subgoal success behind AE (see ``subgoal_eval``); a
+        faulted test episode is a failure for every goal."""
         n = cfg.test_episodes
         if cfg.subgoal_eval == "chain":
             demo = jnp.arange(2 * n) >= n
@@ -202,15 +226,19 @@ def make_train(env: GoalEnv, agent, cfg: RunConfig):
             first = jnp.concatenate([jnp.full(n, I - 1), jnp.repeat(jnp.arange(I), n)])
             first = first.astype(jnp.int32)
         ro = rollout(agent_state, key, demo, first)
-        final = ro.reached_final[:n].astype(jnp.float32)
+        good = ~ro.faulted
+        reached_final = ro.reached_final & good
+        final = reached_final[:n].astype(jnp.float32)
         if cfg.subgoal_eval == "chain":
             rest = slice(n, 2 * n)
-            hit = ro.last_idx[rest, None] > jnp.arange(I)[None, :]
-            hit = hit.at[:, I - 1].set(ro.reached_final[rest])
+            hit = (ro.last_idx[rest, None] > jnp.arange(I)[None, :]) & good[rest, None]
+            hit = hit.at[:, I - 1].set(reached_final[rest])
             sub = jnp.mean(hit.astype(jnp.float32), axis=0)
         else:
-            sub = jnp.mean(ro.reached[n:].reshape(I, n).astype(jnp.float32), axis=1)
-        out = {"success": jnp.mean(final), "subgoal_success": sub}
+            reached = ro.reached & good
+            sub = jnp.mean(reached[n:].reshape(I, n).astype(jnp.float32), axis=1)
+        out = {"success": jnp.mean(final), "subgoal_success": sub,
+               "eval_physics_faults": jnp.sum(ro.faulted).astype(jnp.int32)}
         solvable = jax.vmap(env.oracle_solvable)(jax.tree.map(lambda x: x[:n], ro.first_state))
         if solvable is not None:
             out["cap"] = jnp.mean(solvable.astype(jnp.float32))
@@ -223,7 +251,8 @@ def make_train(env: GoalEnv, agent, cfg: RunConfig):
         success = explore.update_success(ts.success, ev["subgoal_success"], ts.hp.tau_s,
                                          cfg.success_average)
         ts = ts.replace(key=key, success=success, epoch=ts.epoch + 1)
-        metrics = {k: jnp.mean(v) for k, v in m.items()}
+        metrics = {k: jnp.sum(v) if k == "physics_faults" else jnp.mean(v)
+                   for k, v in m.items()}
         metrics.update(ev)
         metrics.update(S=success, env_steps=ts.env_steps,
                        exploration=agent.exploration(success, ts.env_steps, ts.hp.adaptive > 0.5))

@@ -133,3 +133,20 @@ def test_ring_overwrites_oldest():
 def test_capacity_is_in_transitions():
     b = replay.init(capacity=1_000_000, episode_length=40, obs_size=9, goal_size=2, max_rows=3)
     assert b.num_slots == 25_000 and b.obs.shape == (25_000, 41, 9)
+
+
+def test_dropped_episode_has_no_row_and_is_never_sampled():
+    """A dropped episode (length 0, e.g. a physics fault) gets no trajectory row from
+    ``a2.episode_rows``, and the rows of its neighbours are all that sampling sees."""
+    from mjxa2 import a2
+    idx, goals = jnp.array([0, 0, 1, 1, 2, 2, 2, 2, 2, 2]), jnp.ones((T, G))
+    start, end, goal, n = a2.episode_rows(idx, goals, jnp.int32(0), 3)
+    assert int(n) == 0 and not np.any(start) and not np.any(end) and not np.any(goal)
+    assert int(a2.episode_rows(idx, goals, jnp.int32(3), 3)[3]) == 2  # unchanged otherwise
+    b = replay.init(capacity=4 * T, episode_length=T, obs_size=1, goal_size=G, max_rows=2)
+    b = replay.insert(b, make_episodes([1, 2, 3, 4], [0, 10, 0, 5], [[], [(0, 10)], [], [(0, 5)]]))
+    np.testing.assert_array_equal(b.cum_rows, [0, 1, 1, 2])
+    for strategy in ("future", "final", "episode"):
+        s = draw(b, strategy, n=2048)
+        ep, t = decode(b, s)
+        assert set(np.unique(ep)) == {2, 4} and np.all(t < np.where(ep == 2, 10, 5))
