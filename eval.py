@@ -4,11 +4,17 @@ Prints, for each run and grid point, the final test success (mean ± std over se
 success early in training, and — where the task has a shortest-path oracle — the step-limit
 cap measured on the very same test episodes; draws the learning curves of all runs into one
 figure (mean ± std over seeds, thesis Fig. 4.9 style).
+
+``python eval.py RUN --video`` (MJX tasks only) renders a few greedy test episodes of the run's
+trained policy (the first seed/member of its checkpoint) headless with MuJoCo and writes
+``RUN/video.gif``, the desired block positions drawn as translucent boxes.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import os
 import sys
 from pathlib import Path
 
@@ -66,13 +72,113 @@ def table(curves: list[dict], early: int) -> str:
     return "\n".join(lines)
 
 
+def fail(message: str):
+    sys.stderr.write(f"eval.py: error: {message}\n")
+    sys.exit(2)
+
+
+def _saved_config(default, saved):
+    """The task config a run was trained with: ``default`` (a dataclass) with the fields of
+    ``saved`` (its ``dataclasses.asdict`` in config.json) put back, nested dataclasses too."""
+    if not dataclasses.is_dataclass(default) or not isinstance(saved, dict):
+        return default
+    out = {}
+    for f in dataclasses.fields(default):
+        if f.name not in saved:
+            continue
+        d, v = getattr(default, f.name), saved[f.name]
+        if dataclasses.is_dataclass(d):
+            v = _saved_config(d, v)
+        elif isinstance(d, tuple) and isinstance(v, list):
+            v = tuple(v)
+        out[f.name] = v
+    return dataclasses.replace(default, **out)
+
+
+def video(args) -> int:
+    """``--video``: greedy test episodes of the run's first member, rendered into a GIF."""
+    from mjxa2 import render  # first: sets MUJOCO_GL / EGL_PLATFORM before mujoco is imported
+
+    from mjxa2 import io
+
+    if len(args.runs) != 1:
+        fail(f"--video takes one run, got {len(args.runs)}")
+    if args.video_episodes < 1:
+        fail(f"--video-episodes must be >= 1, got {args.video_episodes}")
+    if args.fps is not None and args.fps <= 0:
+        fail(f"--fps must be > 0, got {args.fps:g}")
+    run = Path(args.runs[0])
+    cfg = io.load_config(run)
+
+    import envs_mjx
+    mjx_tasks = [n for n in envs_mjx.names() if hasattr(envs_mjx.make(n), "mj_model")]
+    if cfg.get("task") not in mjx_tasks:
+        fail(f"--video needs a run of an MJX task ({', '.join(mjx_tasks) or 'none registered'}); "
+             f"{run} is a {cfg.get('task')} run")
+    if not io.has_checkpoint(run):
+        fail(f"--video: {run} has no checkpoint ({io.CHECKPOINT}) to load the policy from")
+    env_cfg = _saved_config(envs_mjx.default_config(cfg["task"]), cfg.get("env", {}))
+    env = envs_mjx.make(cfg["task"], **{f.name: getattr(env_cfg, f.name)
+                                         for f in dataclasses.fields(env_cfg)})
+    m = env.mj_model
+    cameras = [m.camera(i).name for i in range(m.ncam)]
+    if args.camera not in cameras:
+        fail(f"unknown --camera {args.camera!r}; valid: {', '.join(cameras)}")
+
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(".jax_cache").resolve()))
+    import jax
+    import numpy as np
+
+    from mjxa2 import loop, sweep
+    from mjxa2.agents import make as make_agent
+
+    jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+    agent = make_agent(cfg["agent"], env)
+    fields = {f.name for f in dataclasses.fields(loop.RunConfig)}
+    run_cfg = loop.RunConfig(**{k: v for k, v in cfg["run"].items() if k in fields})
+    init, _ = loop.vmapped(env, agent, run_cfg)
+    template = jax.eval_shape(init, *sweep.member_inputs(cfg["members"]))  # shapes, no compile
+    state = io.load_checkpoint(run, template)
+    agent_state = jax.tree.map(lambda x: x[0], state.agent)
+    member = cfg["members"][0]
+    epoch = int(np.asarray(state.epoch)[0])
+    print(f"video: {run} ({cfg['task']} / {cfg['agent']}), member 0 {member}, epoch {epoch}, "
+          f"{args.video_episodes} greedy test episode(s)")
+
+    eps = render.rollout_states(env, agent, agent_state, jax.random.PRNGKey(args.video_seed),
+                                args.video_episodes)
+    frames = []
+    for e in range(args.video_episodes):
+        f = render.render_frames(m, eps.qpos[:, e], eps.mocap_pos[:, e], camera=args.camera,
+                                 markers=render.goal_markers(env, eps.goal[e]))
+        hit = np.maximum.accumulate(eps.success[:, e])
+        labels = [f"episode {e + 1}/{args.video_episodes}  t={t:2d}" + ("  success" if hit[t] else "")
+                  for t in range(len(f))]
+        frames.append(render.label_frames(f, labels))
+    fps = args.fps or (1.0 / env.dt if getattr(env, "dt", None) else 25.0)
+    out = render.write_gif(np.concatenate(frames), args.video_out or run / "video.gif", fps)
+    print("per-episode success:", [int(x) for x in eps.solved],
+          f"(mean {eps.solved.mean():.2f})")
+    print(f"video: {out}")
+    return 0
+
+
 def main(argv=None) -> int:
     p = _Parser(prog="eval.py", description=__doc__,
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("runs", nargs="+", help="run directories written by train.py")
-    p.add_argument("--figure", default="curves.png", help="learning-curve figure to write")
+    p.add_argument("--figure", default=None,
+                   help="learning-curve figure to write (default curves.png; none with --video)")
     p.add_argument("--title", default=None, help="figure title")
     p.add_argument("--early", type=int, default=5, help="report mean success over epochs 1..N")
+    v = p.add_argument_group("video (MJX tasks)")
+    v.add_argument("--video", action="store_true",
+                   help="render greedy test episodes of the run's first member into RUN/video.gif")
+    v.add_argument("--video-episodes", type=int, default=3, help="episodes in the video")
+    v.add_argument("--video-out", default=None, help="GIF path (default RUN/video.gif)")
+    v.add_argument("--video-seed", type=int, default=0, help="seed of the episodes' resets")
+    v.add_argument("--camera", default="front", help="camera of the task's model: front | side")
+    v.add_argument("--fps", type=float, default=None, help="GIF frame rate (default real time)")
     args = p.parse_args(argv)
 
     from mjxa2 import io
@@ -80,6 +186,9 @@ def main(argv=None) -> int:
     for r in args.runs:
         if not (Path(r) / io.CONFIG).exists():
             p.error(f"{r} is not a run directory (no {io.CONFIG})")
+    if args.video:
+        return video(args)
+    args.figure = args.figure or "curves.png"
     curves = [c for r in args.runs for c in curves_of(Path(r))]
     if not curves:
         p.error("the runs have no finished epoch yet")
