@@ -76,7 +76,8 @@ def _eval(capsys, argv):
 def test_video_refuses_non_mjx_runs_before_compiling(capsys):
     t = time.time()
     line = _eval(capsys, [str(ROOT / "bench" / "results" / "gdk25_fig4_9b"), "--video"])
-    assert "needs a run of an MJX task (block_stack)" in line and "grid_door_key_25" in line
+    assert "needs a run of an MJX task (" in line and "block_stack" in line.split(";")[0]
+    assert "grid_door_key_25 run" in line
     assert time.time() - t < 30
 
 
