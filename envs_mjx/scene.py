@@ -72,6 +72,8 @@ class SceneConfig:
     """line-search iterations"""
     block_mass: float = 0.05
     """kg per block"""
+    unroll: bool = False
+    """unroll the substep loop (fewer device-side loop iterations, a larger program)"""
 
 
 def block_xml(name: str, pos, color: str = COLORS[0], half: float = BLOCK_HALF,
@@ -208,7 +210,7 @@ class GripperEnv(GoalEnv):
             d = d.replace(mocap_pos=d.mocap_pos.at[0].set(start + frac * (target - start)))
             return mjx.step(self.sys, d)
 
-        return jax.lax.fori_loop(0, n, sub, data)
+        return jax.lax.fori_loop(0, n, sub, data, unroll=n if self.scene.unroll else 1)
 
     # --- state readers -------------------------------------------------------------------------
     def tip_pos(self, data: mjx.Data) -> jax.Array:

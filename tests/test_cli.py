@@ -32,7 +32,7 @@ def fails(capsys, argv, match):
 
 @pytest.mark.parametrize("argv, match", [
     (["sweep"], "valid: a2"),
-    (["--task", "gridworld"], "valid tasks: grid_door_key_15, grid_door_key_25, grid_door_key_35"),
+    (["--task", "gridworld"], "grid_door_key_15, grid_door_key_25, grid_door_key_35"),
     (["--agent", "ppo"], "valid agents: dqn, ddpg, sac"),
     (["--agent", "sac"], "agent sac needs a continuous-action task"),
     (["--variant", "ae"], "valid variants: vanilla, ad, adae"),
@@ -122,3 +122,21 @@ def test_throughput_bench_runs(tmp_path):
     res = json.loads(out.read_text())
     assert [e["batch"] for e in res["env"]] == [1, 16] and [l["seeds"] for l in res["loop"]] == [1, 2]
     assert all(l["env_steps_per_s"] > 0 for l in res["loop"])
+
+
+def test_mjx_benches_run(tmp_path):
+    """env_throughput and train_throughput on a tiny schedule: the records they promise."""
+    for script in ("env_throughput.py", "train_throughput.py"):
+        extra = ["--tasks", "block_stack"] if script == "env_throughput.py" else []
+        r = subprocess.run([sys.executable, str(ROOT / "bench" / script), "--smoke", *extra,
+                            "--out", str(tmp_path)], capture_output=True, text=True, cwd=ROOT,
+                           timeout=600)
+        assert r.returncode == 0, r.stderr[-2000:]
+    (env_file,) = tmp_path.glob("env_throughput_*.json")
+    (rec,) = json.loads(env_file.read_text())
+    assert rec["task"] == "block_stack" and rec["batch"] == 4
+    assert rec["env_steps_per_s"] > 0 and rec["raw_mjx_steps_per_s"] > 0
+    assert rec["ratio"] == pytest.approx(rec["env_steps_per_s"] / rec["raw_mjx_steps_per_s"], rel=1e-2)
+    (train_file,) = tmp_path.glob("train_throughput_*.json")
+    (loop_rec,) = json.loads(train_file.read_text())["loop"]
+    assert loop_rec["env_steps"] > 0 and loop_rec["finite_loss"]

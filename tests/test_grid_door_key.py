@@ -34,7 +34,7 @@ def run(env, state, actions):
 
 
 def test_registry_and_shapes(env):
-    assert envs_mjx.names()[:3] == ["grid_door_key_15", "grid_door_key_25", "grid_door_key_35"]
+    assert {"grid_door_key_15", "grid_door_key_25", "grid_door_key_35"} <= set(envs_mjx.names())
     assert [envs_mjx.make(f"grid_door_key_{n}").episode_length for n in (15, 25, 35)] == [40, 50, 70]
     s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(1), 64))
     assert s.obs["observation"].shape == (64, 9) and s.obs["observation"].dtype == jnp.float32
@@ -51,7 +51,7 @@ def test_registry_and_shapes(env):
 
 
 def test_registry_refuses_unknown():
-    with pytest.raises(ValueError, match="valid tasks: grid_door_key_15"):
+    with pytest.raises(ValueError, match="valid tasks: .*grid_door_key_15"):
         envs_mjx.make("grid_door_key_16")
     with pytest.raises(ValueError, match="valid fields: size, episode_length"):
         envs_mjx.make("grid_door_key_15", sise=3)

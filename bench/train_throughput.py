@@ -1,0 +1,112 @@
+"""The whole A2 training loop (collect + HER + updates + tests) on an MJX task: env steps/s, time
+split, GPU memory and compile time for several seed counts in one program.
+
+    python bench/train_throughput.py [--task block_stack] [--agent sac] [--seeds 1,8,32,64]
+                                     [--cycles 10] [--out bench/results]
+
+Each seed count runs the thesis schedule's epoch shape (16 episodes per cycle, 640 updates per
+cycle, 30 + 30 test episodes, buffer 1e6 per seed) with ``--cycles`` cycles per call instead of
+50 (to fit a GPU session); the first call compiles, the second is timed. The same program with
+0 updates per cycle gives the collection + test share, the difference the update share.
+``thesis_schedule_min`` projects the thesis's epochs × 50 cycles from the timed call (it counts
+the tests once per ``--cycles`` cycles instead of once per 50, so it slightly overestimates).
+Writes ``train_throughput_<task>_<agent>_<card>.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+import envs_mjx  # noqa: E402
+from mjxa2 import agents, loop, sweep  # noqa: E402
+
+THESIS_EPOCHS = {"block_stack": 101, "chest_push": 31, "chest_pick_and_place": 51}
+
+
+def _timed_epoch(env, agent, cfg, seeds):
+    init, train_epoch = loop.vmapped(env, agent, cfg)
+    ms = sweep.members(list(range(seeds)), {},
+                       {"variant": "adae", "eta": 0.75, "tau_s": 0.3, "lr": 1e-3})
+    t = time.perf_counter()
+    ts = init(*sweep.member_inputs(ms))
+    ts, m = train_epoch(ts)
+    jax.block_until_ready(m)
+    first = time.perf_counter() - t
+    steps0 = int(np.sum(ts.env_steps))
+    t = time.perf_counter()
+    ts, m = train_epoch(ts)
+    jax.block_until_ready(m)
+    wall = time.perf_counter() - t
+    state_bytes = sum(x.nbytes for x in jax.tree.leaves(ts))
+    return wall, first, int(np.sum(ts.env_steps)) - steps0, state_bytes, m
+
+
+def measure(env, agent, cfg, seeds, epochs):
+    wall, first, steps, state_bytes, m = _timed_epoch(env, agent, cfg, seeds)
+    wall0, _, _, _, _ = _timed_epoch(env, agent, dataclasses.replace(cfg, updates_per_cycle=0),
+                                     seeds)
+    dev = jax.devices()[0]
+    stats = dev.memory_stats() if dev.platform == "gpu" else None
+    per_cycle = wall / cfg.cycles
+    return {"seeds": seeds, "cycles_timed": cfg.cycles, "env_steps": steps,
+            "wall_s": round(wall, 3), "env_steps_per_s": round(steps / wall, 1),
+            "updates_per_s": round(seeds * cfg.cycles * cfg.updates_per_cycle / wall, 1),
+            "collect_and_test_s": round(wall0, 3), "update_s": round(wall - wall0, 3),
+            "update_step_ms": round(1e3 * (wall - wall0) / (cfg.cycles * cfg.updates_per_cycle), 4),
+            "first_call_s_incl_compile": round(first, 2),
+            "train_state_gb": round(state_bytes / 2**30, 3),
+            "peak_gpu_gb": round(stats["peak_bytes_in_use"] / 2**30, 3) if stats else None,
+            "thesis_schedule_min": round(epochs * 50 * per_cycle / 60, 1),
+            "finite_loss": bool(np.all(np.isfinite(np.asarray(m["loss"]))))}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--task", default="block_stack")
+    p.add_argument("--agent", default="sac")
+    p.add_argument("--seeds", default="1,8,32,64")
+    p.add_argument("--cycles", type=int, default=10)
+    p.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
+    p.add_argument("--smoke", action="store_true", help="tiny schedule (a check, not a number)")
+    a = p.parse_args(argv)
+    if a.task not in THESIS_EPOCHS:
+        print(f"unknown task {a.task!r}; valid: {', '.join(THESIS_EPOCHS)}", file=sys.stderr)
+        return 2
+    if a.agent not in ("ddpg", "sac"):
+        print(f"unknown agent {a.agent!r}; valid: ddpg, sac", file=sys.stderr)
+        return 2
+    env = envs_mjx.make(a.task, episode_length=4) if a.smoke else envs_mjx.make(a.task)
+    agent = agents.make(a.agent, env)
+    cfg = (loop.RunConfig(cycles=1, episodes=2, updates_per_cycle=2, buffer_capacity=400,
+                          test_episodes=2) if a.smoke
+           else loop.RunConfig(cycles=a.cycles))
+    seeds = [1] if a.smoke else [int(x) for x in a.seeds.split(",")]
+    dev = jax.devices()[0]
+    card = dev.device_kind.replace(" ", "_") if dev.platform == "gpu" else "cpu"
+    result = {"task": a.task, "agent": a.agent, "device": dev.device_kind, "jax": jax.__version__,
+              "date": time.strftime("%Y-%m-%d"), "schedule": dataclasses.asdict(cfg),
+              "substeps": env.scene.substeps, "timestep": env.scene.timestep, "loop": []}
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"train_throughput_{a.task}_{a.agent}_{card}.json"
+    for s in seeds:
+        r = measure(env, agent, cfg, s, THESIS_EPOCHS[a.task])
+        result["loop"].append(r)
+        print(json.dumps(r), flush=True)
+        path.write_text(json.dumps(result, indent=1) + "\n")   # partial results survive a timeout
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
