@@ -168,6 +168,9 @@ def make_train(env: GoalEnv, agent, cfg: RunConfig):
     rollout = make_rollout(env, agent)
     discrete = env.discrete
     rows_fn = jax.vmap(lambda i, g, n: a2.episode_rows(i, g, n, I, cfg.extrapolate))
+    delay = getattr(agent.config, "delay", 1)
+    if cfg.updates_per_cycle % delay:
+        delay = 1   # the delayed branch is then chosen inside the program
 
     def init(key: jax.Array, hp: HParams) -> TrainState:
         k_agent, key = jax.random.split(key)
@@ -192,14 +195,23 @@ def make_train(env: GoalEnv, agent, cfg: RunConfig):
         seen = (jnp.arange(T + 1)[None, :] <= length[:, None]) & ~ro.faulted[:, None]
         agent_state = agent.observe(ts.agent, ro.obs, ro.achieved_goal, seen)
 
-        def update(st, k):
-            k_sample, k_update = jax.random.split(k)
-            batch = replay.sample(buffer, k_sample, cfg.batch_size, env.compute_reward,
-                                  cfg.her_strategy, cfg.her_k)
-            return agent.update(st, batch, k_update)
+        def update_block(st, keys):
+            """``delay`` consecutive gradient steps; with a delayed actor (SAC) only the
+            first of them updates it, decided at trace time (no wasted actor pass)."""
+            out = []
+            for i in range(delay):
+                k_sample, k_update = jax.random.split(keys[i])
+                batch = replay.sample(buffer, k_sample, cfg.batch_size, env.compute_reward,
+                                      cfg.her_strategy, cfg.her_k)
+                extra = {"delayed": i == 0} if delay > 1 else {}
+                st, m = agent.update(st, batch, k_update, **extra)
+                out.append((m["loss"], m["q"]))
+            return st, jax.tree.map(lambda *x: jnp.stack(x), *out)
 
-        updated, m = jax.lax.scan(update, agent_state,
-                                  jax.random.split(k_upd, cfg.updates_per_cycle))
+        keys = jax.random.split(k_upd, cfg.updates_per_cycle)
+        updated, (loss, q) = jax.lax.scan(update_block, agent_state,
+                                          keys.reshape(-1, delay, *keys.shape[1:]))
+        m = {"loss": loss, "q": q}
         # no gradient step while the buffer has no row yet (every episode so far faulted)
         agent_state = _where_tree(buffer.cum_rows[-1] > 0, updated, agent_state)
         ts = ts.replace(agent=agent_state, buffer=buffer, key=key,

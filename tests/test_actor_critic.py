@@ -146,3 +146,22 @@ def test_runs_vmapped_in_the_loop(name):
     assert np.all(np.abs(stored) <= 1.0) and stored.std() > 0.05
     p = jax.tree.leaves(ts.agent.actor)[0]
     assert not np.allclose(p[0], p[1])  # members start from their own keys
+
+
+def test_sac_delayed_actor_blocks_match_the_per_step_rule():
+    """The loop's blocks of ``delay`` steps (actor pass only on the first, chosen at trace
+    time) give the same training as deciding ``steps % delay == 0`` inside every step."""
+    env = PointChain()
+    agent = sac.make_sac(env.obs_size, env.goal_size, env.action_size)
+    per_step = agent._replace(config=object())   # no ``delay``: the loop takes blocks of 1
+    cfg = loop.RunConfig(cycles=2, episodes=4, updates_per_cycle=6, batch_size=16,
+                         buffer_capacity=1200, test_episodes=4)
+    ms = sweep.members([3], {}, {"variant": "adae", "eta": 0.75, "tau_s": 0.3, "lr": 1e-3})
+    out = []
+    for a in (agent, per_step):
+        init, epoch = loop.vmapped(env, a, cfg)
+        out.append(epoch(init(*sweep.member_inputs(ms)))[0].agent)
+    assert int(out[0].steps[0]) == 12
+    for x, y in zip(jax.tree.leaves(out[0]), jax.tree.leaves(out[1])):
+        np.testing.assert_allclose(np.asarray(x, np.float64), np.asarray(y, np.float64),
+                                   rtol=1e-4, atol=1e-5)

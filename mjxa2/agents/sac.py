@@ -97,19 +97,27 @@ def make_sac(obs_size: int, goal_size: int, action_size: int,
         loss = jnp.mean(jnp.exp(log_alpha) * logp - critic.apply(pc, x, a).min(-1))
         return loss, logp
 
-    def update(state: SACState, b: Transition, key: jax.Array):
+    def update(state: SACState, b: Transition, key: jax.Array, delayed: bool | None = None):
+        """One critic step, plus the actor/α/target step when ``delayed``: a Python bool
+        decides at trace time (the loop passes ``i == 0`` for step i of each block of
+        ``delay`` steps, so odd steps cost no actor pass); ``None`` decides from
+        ``state.steps % delay`` inside the program (both branches computed)."""
         k_c, k_a = jax.random.split(key)
         (lc, q), gc = jax.value_and_grad(critic_loss, has_aux=True)(state.critic, state, b, k_c)
         uc, oc = opt.update(gc, state.critic_opt, state.critic)
         pc = optax.apply_updates(state.critic, uc)
+        metrics = {"loss": lc, "q": q}
+        if delayed is False:
+            new = state.replace(critic=pc, critic_opt=oc, steps=state.steps + 1)
+            return new, dict(metrics, alpha=jnp.exp(new.log_alpha))
 
         (la, logp), ga = jax.value_and_grad(actor_loss, has_aux=True)(
             state.actor, pc, state.log_alpha, state, b, k_a)
         ua, oa = opt.update(ga, state.actor_opt, state.actor)
         alpha_grad = -jnp.mean(jax.lax.stop_gradient(logp) + target_entropy)
         ul, ol = opt.update(alpha_grad, state.alpha_opt, state.log_alpha)
-        delayed = (state.steps % config.delay) == 0
-        pick = lambda new, old: jax.tree.map(lambda n, o: jnp.where(delayed, n, o), new, old)
+        take = (state.steps % config.delay) == 0 if delayed is None else True
+        pick = lambda new, old: jax.tree.map(lambda n, o: jnp.where(take, n, o), new, old)
         new = state.replace(
             critic=pc, critic_opt=oc, steps=state.steps + 1,
             actor=pick(optax.apply_updates(state.actor, ua), state.actor),
@@ -118,7 +126,7 @@ def make_sac(obs_size: int, goal_size: int, action_size: int,
             alpha_opt=pick(ol, state.alpha_opt),
             target_critic=pick(optax.incremental_update(pc, state.target_critic, config.tau),
                                state.target_critic))
-        return new, {"loss": lc, "actor_loss": la, "q": q, "alpha": jnp.exp(new.log_alpha)}
+        return new, dict(metrics, actor_loss=la, alpha=jnp.exp(new.log_alpha))
 
     def exploration(success, env_steps, adaptive):
         """Per-subgoal std scale: ``1 − S`` where ``adaptive`` (Eq. 4.11), else 1."""
