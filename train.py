@@ -68,7 +68,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # Thesis epochs per task (4.3.1; the authors' code adds one).
-THESIS_EPOCHS = {"grid_door_key_15": 30, "grid_door_key_25": 50, "grid_door_key_35": 70}
+THESIS_EPOCHS = {"grid_door_key_15": 30, "grid_door_key_25": 50, "grid_door_key_35": 70,
+                 "chest_push": 30, "chest_pick_and_place": 50, "block_stack": 100}
 
 # Settings that may differ between a run and its resumption.
 _RESUMABLE = {"epochs", "checkpoint_every", "quiet", "resume", "out"}
