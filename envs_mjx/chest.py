@@ -59,7 +59,7 @@ Deviations from the URDFs (each needed by MJX speed or by the absent Kuka):
   two are the same; a turned block can poke a corner up to 6 mm (11 mm if also tilted) into
   a 10 mm wall, but cannot pass it. The back wall is visual only: the tip's x ≥ −0.67 cannot put the block there.
 * the door latch is a clamp of the door joint in ``step`` (see :meth:`ChestEnv._hold`): no
-  constraint rows, no model change, exact.
+  constraint rows, no model change, exact. The same clamp keeps a door slammed shut at ≥ 0.
 * the door (0.05 kg, damping 1 N·s/m) and lid are light: the fingers' position servos (kp 300)
   must push them without yielding much.
 * the fingers stay live in ChestPush (the scene's 4-D action; the authors' ChestPush has a
@@ -249,15 +249,17 @@ class ChestEnv(scene.GripperEnv):
 
     def _hold(self, data, chest_y, latched):
         """After every control step: the chest back at its y, at rest; the door, once within
-        ``LATCH_TOL`` of fully open, at its upper limit, at rest (the latch). Clamping two qpos /
-        qvel entries costs nothing in MJX, where an equality constraint would add solver rows
-        to every substep of every env and a stiff spring would need a smaller timestep."""
-        q = data.qpos[self._door_qpos]
+        ``LATCH_TOL`` of fully open, at its upper limit, at rest (the latch), else inside its
+        range (the soft joint limit lets a door slammed shut by the fast gripper overshoot by
+        centimetres). Clamping a few qpos / qvel entries costs nothing in MJX, where an
+        equality constraint would add solver rows to every substep of every env and a stiff
+        spring would need a smaller timestep."""
+        q, v = self.door(data)
         latched = latched | (q >= self.door_upper - LATCH_TOL)
-        qpos = data.qpos.at[self._door_qpos].set(jnp.where(latched, self.door_upper, q))
-        qpos = qpos.at[self._chest_qpos].set(chest_y)
-        qvel = data.qvel.at[self._door_qvel].multiply(jnp.where(latched, 0.0, 1.0))
-        qvel = qvel.at[self._chest_qvel].set(0.0)
+        q_new = jnp.where(latched, self.door_upper, jnp.maximum(q, 0.0))
+        v_new = jnp.where(latched, 0.0, jnp.where(q < 0.0, jnp.maximum(v, 0.0), v))
+        qpos = data.qpos.at[self._door_qpos].set(q_new).at[self._chest_qpos].set(chest_y)
+        qvel = data.qvel.at[self._door_qvel].set(v_new).at[self._chest_qvel].set(0.0)
         return data.replace(qpos=qpos, qvel=qvel), latched
 
     def step(self, state: State, action: jax.Array) -> State:

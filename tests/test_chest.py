@@ -131,12 +131,12 @@ def test_door_latch(task):
     reached = np.maximum.accumulate(door >= upper - chest.LATCH_TOL, axis=0)
     np.testing.assert_array_equal(latched, reached)
     np.testing.assert_array_equal(door[latched], np.float32(upper))
-    assert latched[-1].all()
+    assert latched[-1].all() and door.min() >= 0.0
     # by hand: a door just short of the latch snaps open, one further off stays; a latched
-    # door stays open even when set back
+    # door stays open even when set back; one pushed past its closed end is put back
     d = s0.pipeline_state
     qa = env._door_qpos
-    q = jnp.array([upper - 0.005, upper - 0.03, upper - 0.05, 0.0] * (N // 4))
+    q = jnp.array([upper - 0.005, upper - 0.03, upper - 0.05, -0.02] * (N // 4))
     flag = jnp.array([False, False, True, False] * (N // 4))
     s = s0.replace(pipeline_state=d.replace(qpos=d.qpos.at[:, qa].set(q)),
                    info=dict(s0.info, door_latched=flag))
@@ -147,6 +147,7 @@ def test_door_latch(task):
     np.testing.assert_array_equal(door[0::4], np.float32(upper))
     np.testing.assert_array_equal(door[2::4], np.float32(upper))
     assert np.all(door[1::4] < upper - chest.LATCH_TOL)
+    np.testing.assert_array_equal(door[3::4], 0.0)
     np.testing.assert_allclose(nxt.obs["achieved_goal"][:, 0], door)
     # the chest stays where reset put it
     np.testing.assert_array_equal(np.asarray(nxt.pipeline_state.qpos[:, env._chest_qpos]),
