@@ -55,9 +55,11 @@ Deviations from the URDFs (each needed by MJX speed or by the absent Kuka):
   would block the opening; the joint range does its job).
 * **The block meets the chest through a collision proxy**: a sphere inscribed in the block
   (radius 0.015, massless) collides with the chest walls, door and lid (sphere–box: one contact
-  each) instead of the block's box (box–box: 4 contacts and the costliest MJX pair). Face-on the
+  each) instead of the block's box (box–box: 4 contacts and the costliest MJX pair; 14 instead
+  of 26 contacts, 65 instead of 113 constraint rows, 1.6× the env steps/s on the CPU). Face-on the
   two are the same; a turned block can poke a corner up to 6 mm (11 mm if also tilted) into
-  a 10 mm wall, but cannot pass it. The back wall is visual only: the tip's x ≥ −0.67 cannot put the block there.
+  a 10 mm wall, but cannot pass it. The back wall is visual only: with the tip's x ≥ −0.67
+  the block cannot get there.
 * the door latch is a clamp of the door joint in ``step`` (see :meth:`ChestEnv._hold`): no
   constraint rows, no model change, exact. The same clamp keeps a door slammed shut at ≥ 0.
 * the door (0.05 kg, damping 1 N·s/m) and lid are light: the fingers' position servos (kp 300)
@@ -131,7 +133,8 @@ def _box(name, pos, half, bits, rgba="0.8 0.5 0.3 1", mass=None):
 
 
 def _handle(a, b):
-    return (f'<geom name="handle" type="capsule" fromto="{a[0]} {a[1]} {a[2]} {b[0]} {b[1]} {b[2]}" '
+    return (f'<geom name="handle" type="capsule" '
+            f'fromto="{a[0]} {a[1]} {a[2]} {b[0]} {b[1]} {b[2]}" '
             f'size="{HANDLE_R}" mass="0.01" rgba="0.3 0.3 0.3 1" contype="0" '
             f'conaffinity="{scene.FINGER}" priority="1" solref="0.008 1" '
             f'solimp="0.95 0.99 0.001"/>')
