@@ -239,9 +239,10 @@ class GripperEnv(GoalEnv):
         return data.qpos[qa:qa + 3]
 
     def physics_fault(self, state: State) -> jax.Array:
-        """Non-finite physics, or a body absurdly far from the table (> 2 m) or fast (> 50 m/s)."""
+        """Non-finite physics, or a body absurdly far from the table (> 2 m) or fast (a qvel
+        entry > 200 m/s or rad/s; random actions spin a block at up to ~50 rad/s)."""
         d = state.pipeline_state
         finite = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
         far = jnp.any(jnp.abs(d.xpos - jnp.array([-0.52, 0.0, TABLE_Z])) > 2.0)
-        fast = jnp.any(jnp.abs(d.qvel) > 50.0)
+        fast = jnp.any(jnp.abs(d.qvel) > 200.0)
         return ~finite | far | fast
