@@ -97,6 +97,9 @@ def main(argv=None) -> int:
     sizes = [4] if a.smoke else [int(x) for x in a.envs.split(",")]
     steps = 2 if a.smoke else a.steps
     card = jax.devices()[0].device_kind.replace(" ", "_") if jax.default_backend() == "gpu" else "cpu"
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"env_throughput_{card}.json"
     records = []
     for task in tasks:
         env = envs_mjx.make(task)
@@ -105,10 +108,7 @@ def main(argv=None) -> int:
             r.update(task=task, device=jax.devices()[0].device_kind, jax=jax.__version__)
             records.append(r)
             print(json.dumps(r), flush=True)
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / f"env_throughput_{card}.json"
-    path.write_text(json.dumps(records, indent=1))
+            path.write_text(json.dumps(records, indent=1))   # partial results survive a timeout
     print(f"wrote {path}")
     return 0
 
