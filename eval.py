@@ -170,6 +170,8 @@ def main(argv=None) -> int:
     p.add_argument("--figure", default=None,
                    help="learning-curve figure to write (default curves.png; none with --video)")
     p.add_argument("--title", default=None, help="figure title")
+    p.add_argument("--panels", action="store_true",
+                   help="one panel per run (task / agent), its grid points as lines: Fig. 4.9")
     p.add_argument("--early", type=int, default=5, help="report mean success over epochs 1..N")
     v = p.add_argument_group("video (MJX tasks)")
     v.add_argument("--video", action="store_true",
@@ -193,7 +195,13 @@ def main(argv=None) -> int:
     if not curves:
         p.error("the runs have no finished epoch yet")
     print(table(curves, args.early))
-    io.plot_curves(curves, Path(args.figure), args.title)
+    panels = None
+    if args.panels:
+        panels = [(f"{Path(r).name}: {cs[0]['task']} / {cs[0]['agent']}",
+                   [dict(c, label=c["label"][len(Path(r).name):].strip() or c["variant"])
+                    for c in cs])
+                  for r in args.runs if (cs := curves_of(Path(r)))]
+    io.plot_curves(curves, Path(args.figure), args.title, panels)
     print(f"figure: {args.figure}")
     return 0
 

@@ -77,15 +77,7 @@ def load_checkpoint(run_dir: Path, template: Any) -> Any:
     return serialization.from_bytes(template, (Path(run_dir) / CHECKPOINT).read_bytes())
 
 
-def plot_curves(curves: list[dict], path: Path, title: str | None = None) -> None:
-    """Mean ± std over seeds of test success per epoch, one line per curve
-    (thesis Fig. 4.9 style). Each curve: ``label``, ``epochs[N]``, ``success[N, seeds]``,
-    optional ``cap`` (a dashed line at the step-limit cap)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+def _draw(ax, curves: list[dict], title: str | None) -> None:
     for c in curves:
         s = np.asarray(c["success"], float)
         mean, std = s.mean(axis=1), s.std(axis=1)
@@ -99,8 +91,31 @@ def plot_curves(curves: list[dict], path: Path, title: str | None = None) -> Non
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     if title:
-        ax.set_title(title)
-    ax.legend(fontsize=8, loc="lower right")
+        ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7, loc="lower right")
+
+
+def plot_curves(curves: list[dict], path: Path, title: str | None = None,
+                panels: list[tuple[str, list[dict]]] | None = None) -> None:
+    """Mean ± std over seeds of test success per epoch, one line per curve
+    (thesis Fig. 4.9 style). Each curve: ``label``, ``epochs[N]``, ``success[N, seeds]``,
+    optional ``cap`` (a dashed line at the step-limit cap). With ``panels`` — a list of
+    ``(panel title, curves)`` — one subplot each, three to a row (the nine-panel Fig. 4.9)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = panels or [(title, curves)]
+    cols = min(3, len(panels))
+    rows = -(-len(panels) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.5 if cols == 1 else 4.2 * cols, 3.8 * rows),
+                             squeeze=False)
+    for ax, (name, cs) in zip(axes.flat, panels):
+        _draw(ax, cs, name)
+    for ax in list(axes.flat)[len(panels):]:
+        ax.set_visible(False)
+    if title and len(panels) > 1:
+        fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)

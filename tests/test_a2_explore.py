@@ -77,3 +77,9 @@ def test_epsilon_greedy_frequencies():
     # greedy action 1 with prob 0.7 + 0.3/3
     assert abs((a == 1).mean() - 0.8) < 0.01 and abs((a == 0).mean() - 0.1) < 0.01
     assert np.all(np.asarray(explore.epsilon_greedy(jax.random.PRNGKey(1), q, 0.0)) == 1)
+
+
+def test_plain_mean_is_polyak_with_rate_one():
+    """Fig. 4.7's "no Polyak averaging" is τ_S = 1, so it sweeps as a grid leaf."""
+    S, s = jnp.array([0.2, 0.9]), jnp.array([0.6, 0.1])
+    np.testing.assert_allclose(explore.update_success(S, s, 1.0), explore.update_success(S, s, 0.3, "mean"))

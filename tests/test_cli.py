@@ -140,3 +140,13 @@ def test_mjx_benches_run(tmp_path):
     (train_file,) = tmp_path.glob("train_throughput_*.json")
     (loop_rec,) = json.loads(train_file.read_text())["loop"]
     assert loop_rec["env_steps"] > 0 and loop_rec["finite_loss"]
+
+
+def test_eval_draws_one_panel_per_run(tmp_path, capsys):
+    """``--panels``: the Fig. 4.9 layout, one subplot per run."""
+    runs = [str(ROOT / "bench" / "results" / d) for d in ("gdk25_fig4_9b", "gdk15_fig4_9a")]
+    fig = tmp_path / "panels.png"
+    assert eval_cli.main([*runs, "--panels", "--figure", str(fig)]) == 0
+    import matplotlib.image
+    h, w = matplotlib.image.imread(fig).shape[:2]
+    assert w > 1.5 * h   # two panels side by side
