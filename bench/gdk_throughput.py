@@ -27,7 +27,8 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs_mjx  # noqa: E402
-from mjxa2 import loop, sweep  # noqa: E402
+from bench.common import timed_epochs  # noqa: E402
+from mjxa2 import loop  # noqa: E402
 from mjxa2.agents import dqn  # noqa: E402
 
 
@@ -58,21 +59,8 @@ def env_rate(env, n: int, reps: int = 3) -> float:
 
 def loop_rate(env, seeds: int, epochs: int, cfg: loop.RunConfig) -> dict:
     agent = dqn.make_dqn(env.obs_size, env.goal_size, env.num_actions)
-    init, train_epoch = loop.vmapped(env, agent, cfg)
-    ms = sweep.members(list(range(seeds)), {},
-                       {"variant": "adae", "eta": 0.75, "tau_s": 0.3, "lr": 1e-3})
-    t = time.perf_counter()
-    ts = init(*sweep.member_inputs(ms))
-    ts, m = train_epoch(ts)
-    jax.block_until_ready(m)
-    first = time.perf_counter() - t
-    steps0 = int(np.sum(ts.env_steps))
-    t = time.perf_counter()
-    for _ in range(epochs):
-        ts, m = train_epoch(ts)
-    jax.block_until_ready(m)
-    wall = time.perf_counter() - t
-    steps = int(np.sum(ts.env_steps)) - steps0
+    r = timed_epochs(env, agent, cfg, seeds, epochs)
+    wall, steps, first, m = r["wall_s"], r["env_steps"], r["first_s"], r["metrics"]
     return {"seeds": seeds, "epochs_timed": epochs, "env_steps": steps, "wall_s": round(wall, 3),
             "env_steps_per_s": round(steps / wall, 1),
             "updates_per_s": round(seeds * epochs * cfg.cycles * cfg.updates_per_cycle / wall, 1),

@@ -28,27 +28,16 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs_mjx  # noqa: E402
-from mjxa2 import agents, loop, sweep  # noqa: E402
+from bench.common import timed_epochs  # noqa: E402
+from mjxa2 import agents, loop  # noqa: E402
 
 THESIS_EPOCHS = {"block_stack": 101, "chest_push": 31, "chest_pick_and_place": 51}
 
 
 def _timed_epoch(env, agent, cfg, seeds):
-    init, train_epoch = loop.vmapped(env, agent, cfg)
-    ms = sweep.members(list(range(seeds)), {},
-                       {"variant": "adae", "eta": 0.75, "tau_s": 0.3, "lr": 1e-3})
-    t = time.perf_counter()
-    ts = init(*sweep.member_inputs(ms))
-    ts, m = train_epoch(ts)
-    jax.block_until_ready(m)
-    first = time.perf_counter() - t
-    steps0 = int(np.sum(ts.env_steps))
-    t = time.perf_counter()
-    ts, m = train_epoch(ts)
-    jax.block_until_ready(m)
-    wall = time.perf_counter() - t
-    state_bytes = sum(x.nbytes for x in jax.tree.leaves(ts))
-    return wall, first, int(np.sum(ts.env_steps)) - steps0, state_bytes, m
+    r = timed_epochs(env, agent, cfg, seeds)
+    state_bytes = sum(x.nbytes for x in jax.tree.leaves(r["state"]))
+    return r["wall_s"], r["first_s"], r["env_steps"], state_bytes, r["metrics"]
 
 
 def measure(env, agent, cfg, seeds, epochs):

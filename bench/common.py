@@ -1,0 +1,30 @@
+"""Shared timing for the loop benchmarks."""
+
+from __future__ import annotations
+
+import time
+
+import jax
+import numpy as np
+
+from mjxa2 import loop, sweep
+
+
+def timed_epochs(env, agent, cfg: loop.RunConfig, seeds: int, epochs: int = 1) -> dict:
+    """``seeds`` adae members in one program: the first (compiling) epoch, then ``epochs``
+    timed ones. Returns the final state, metrics, times and the timed epochs' env steps."""
+    init, train_epoch = loop.vmapped(env, agent, cfg)
+    ms = sweep.members(list(range(seeds)), {},
+                       {"variant": "adae", "eta": 0.75, "tau_s": 0.3, "lr": 1e-3})
+    t = time.perf_counter()
+    ts = init(*sweep.member_inputs(ms))
+    ts, m = train_epoch(ts)
+    jax.block_until_ready(m)
+    first = time.perf_counter() - t
+    steps0 = int(np.sum(ts.env_steps))
+    t = time.perf_counter()
+    for _ in range(epochs):
+        ts, m = train_epoch(ts)
+    jax.block_until_ready(m)
+    return {"state": ts, "metrics": m, "first_s": first, "wall_s": time.perf_counter() - t,
+            "env_steps": int(np.sum(ts.env_steps)) - steps0}
