@@ -2,6 +2,7 @@
 exactly the metrics of an uninterrupted run; eval.py tabulates and plots runs."""
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -150,3 +151,17 @@ def test_eval_draws_one_panel_per_run(tmp_path, capsys):
     import matplotlib.image
     h, w = matplotlib.image.imread(fig).shape[:2]
     assert w > 1.5 * h   # two panels side by side
+
+
+def test_fig4_9_manipulation_script_resumes_in_chunks(tmp_path):
+    """The GPU script's back-to-back calls: the second call continues the run to EPOCHS."""
+    env = dict(os.environ, PAIRS="chest_push:ddpg", SEEDS="1",
+               EXTRA="--cycles 1 --episodes 2 --updates-per-cycle 2 --test-episodes 2 --buffer 2000")
+    for epochs in (1, 2):
+        r = subprocess.run(["bash", str(ROOT / "bench" / "fig4_9_manipulation.sh"), str(tmp_path)],
+                           env=dict(env, EPOCHS=str(epochs)), cwd=ROOT, capture_output=True,
+                           text=True, timeout=900)
+        assert r.returncode == 0, (tmp_path / "chest_push-ddpg.log").read_text()[-2000:]
+    rows = [json.loads(l) for l in (tmp_path / "chest_push-ddpg" / "metrics.jsonl").open()]
+    assert [r["epoch"] for r in rows] == [1, 2] and len(rows[0]["success"]) == 3
+    assert "resumed from epoch 1" in (tmp_path / "chest_push-ddpg.log").read_text()

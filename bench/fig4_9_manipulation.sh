@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Thesis Fig. 4.9, manipulation panels, on one GPU: for each (task, agent) one program of
+# vanilla / ad / adae × SEEDS seeds; the programs run side by side (the loop is latency-bound,
+# so concurrent processes share the GPU well). Re-running continues every run from its last
+# checkpoint up to EPOCHS (capped at the task's thesis epochs), so a long schedule can be run as
+# back-to-back ≤ 10-minute calls on a warm machine:
+#   EPOCHS=4 bash bench/fig4_9_manipulation.sh runs/fig4_9    # first call
+#   EPOCHS=8 bash bench/fig4_9_manipulation.sh runs/fig4_9    # next call, same machine
+# Then: python eval.py runs/fig4_9/* --panels --figure fig4_9.png
+set -euo pipefail
+OUT_DIR=${1:-runs/fig4_9}
+EPOCHS=${EPOCHS:-100}
+SEEDS=${SEEDS:-5}
+CKPT=${CKPT:-1}
+EXTRA=${EXTRA:-}      # more train.py options, e.g. a tiny schedule for a smoke test
+PAIRS=${PAIRS:-"chest_push:ddpg chest_push:sac chest_pick_and_place:ddpg chest_pick_and_place:sac block_stack:ddpg block_stack:sac"}
+declare -A THESIS=([chest_push]=30 [chest_pick_and_place]=50 [block_stack]=100)
+mkdir -p "$OUT_DIR"
+n=$(wc -w <<< "$PAIRS")
+export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-$(python -c "print(round(0.9 / $n, 3))")}
+for pair in $PAIRS; do
+  task=${pair%%:*}; agent=${pair##*:}
+  epochs=$(( EPOCHS < THESIS[$task] ? EPOCHS : THESIS[$task] ))
+  run="$OUT_DIR/$task-$agent"
+  resume=()
+  if [[ -f "$run/checkpoint.msgpack" ]]; then resume=(--resume)
+  elif [[ -d "$run" ]]; then rm -rf "$run"; fi   # killed before its first checkpoint: start over
+  python train.py a2 --task "$task" --agent "$agent" --grid variant=vanilla,ad,adae \
+    --seeds "$SEEDS" --epochs "$epochs" --checkpoint-every "$CKPT" --quiet --out "$run" \
+    "${resume[@]}" $EXTRA >> "$OUT_DIR/$task-$agent.log" 2>&1 &
+done
+fail=0
+for job in $(jobs -p); do wait "$job" || fail=1; done
+exit $fail
