@@ -224,6 +224,9 @@ def main(argv=None) -> int:
                 f"per member {[round(float(x), 2) for x in succ]}")
         if "cap" in m:
             line += f"  cap {np.mean(m['cap']):.2f}"
+        faults = int(np.sum(m.get("physics_faults", 0)) + np.sum(m.get("eval_physics_faults", 0)))
+        if faults:
+            line += f"  physics faults {faults} (episodes dropped)"
         tqdm.write(line)
         every = config["checkpoint_every"]
         if every and ((epoch + 1) % every == 0 or epoch + 1 == config["epochs"]):
