@@ -72,6 +72,9 @@ class BlockStack(scene.GripperEnv):
                                        scene.COLORS[i % 4], mass=self.config.scene.block_mass)
                        for i in range(self.n))
 
+    def goal_parts(self) -> dict[str, int]:
+        return {**{f"block{i}": 3 * i for i in range(self.n)}, "tip": 3 * self.n}
+
     # --- state readers -------------------------------------------------------------------------
     def block_pos(self, data) -> jax.Array:
         """(n, 3) block centres."""

@@ -184,6 +184,9 @@ class ChestEnv(scene.GripperEnv):
                 f'<inertial pos="{CENTRE_DX} 0 0" mass="2" diaginertia="0.01 0.01 0.01"/>'
                 f'{self.chest_xml()}</body>' + block)
 
+    def goal_parts(self) -> dict[str, int]:
+        return {"block": 1, "tip": 4}
+
     # --- state readers -------------------------------------------------------------------------
     def door(self, data) -> tuple[jax.Array, jax.Array]:
         return data.qpos[self._door_qpos], data.qvel[self._door_qvel]

@@ -163,6 +163,11 @@ class GripperEnv(GoalEnv):
     def extra_xml(self) -> str:
         return ""
 
+    def goal_parts(self) -> dict[str, int]:
+        """Where xyz targets sit in the goal vector: block geom name (or ``"tip"``) → offset.
+        Used to draw the goal (:func:`mjxa2.render.goal_markers`)."""
+        return {}
+
     # --- brax Env API --------------------------------------------------------------------------
     @property
     def action_size(self) -> int:

@@ -97,23 +97,20 @@ def rollout_states(env, agent=None, agent_state=None, key=None, n_episodes: int 
 
 
 def goal_markers(env, goal) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
-    """Translucent markers ``(mjtGeom type, size, pos, rgba)`` for one desired goal of a gripper
-    task whose goal starts with the xyz of its ``env.n`` blocks (geoms ``block0`` …) and goes
-    on with the tip xyz (BlockStack): a box per block target in the block's colour and a small
-    grey sphere at the tip target. Other tasks: no markers."""
-    m, n = env.mj_model, getattr(env, "n", 0)
-    names = {m.geom(i).name for i in range(m.ngeom)}
-    if not n or any(f"block{i}" not in names for i in range(n)) or len(goal) < 3 * n + 3:
-        return []
-    goal = np.asarray(goal, np.float64)
+    """Translucent markers ``(mjtGeom type, size, pos, rgba)`` for one desired goal, from the
+    task's ``goal_parts()`` (block geom name or ``"tip"`` → offset of its xyz in the goal): a
+    box per block target in the block's colour, a small grey sphere at the tip target."""
+    parts = env.goal_parts() if hasattr(env, "goal_parts") else {}
+    m, goal = env.mj_model, np.asarray(goal, np.float64)
     out = []
-    for i in range(n):
-        g = m.geom(f"block{i}")
-        rgba = np.array([*g.rgba[:3], 0.3], np.float32)
-        out.append((mujoco.mjtGeom.mjGEOM_BOX, np.array(g.size, np.float64) * 1.02,
-                    goal[3 * i:3 * i + 3], rgba))
-    out.append((mujoco.mjtGeom.mjGEOM_SPHERE, np.array([0.006, 0, 0]), goal[3 * n:3 * n + 3],
-                np.array([0.1, 0.1, 0.1, 0.35], np.float32)))
+    for name, off in parts.items():
+        if name == "tip":
+            out.append((mujoco.mjtGeom.mjGEOM_SPHERE, np.array([0.006, 0, 0]),
+                        goal[off:off + 3], np.array([0.1, 0.1, 0.1, 0.35], np.float32)))
+        else:
+            g = m.geom(name)
+            out.append((mujoco.mjtGeom.mjGEOM_BOX, np.array(g.size, np.float64) * 1.02,
+                        goal[off:off + 3], np.array([*g.rgba[:3], 0.3], np.float32)))
     return out
 
 

@@ -45,6 +45,11 @@ def test_render_frames_and_gif(env, episodes, tmp_path):
     m = env.mj_model
     markers = render.goal_markers(env, episodes.goal[0])
     assert len(markers) == env.n + 1                   # a box per block target, the tip target
+    np.testing.assert_allclose(markers[0][2], episodes.goal[0][:3])
+    chest = envs_mjx.make("chest_pick_and_place")     # block target at goal[1:4], tip at [4:7]
+    goal = np.arange(8, dtype=float)
+    (box, tip) = render.goal_markers(chest, goal)
+    np.testing.assert_allclose(box[2], goal[1:4]); np.testing.assert_allclose(tip[2], goal[4:7])
     frames = render.render_frames(m, episodes.qpos[:, 0], episodes.mocap_pos[:, 0],
                                   markers=markers)
     assert frames.shape == (T + 1, 240, 320, 3) and frames.dtype == np.uint8
