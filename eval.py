@@ -42,6 +42,8 @@ def curves_of(run_dir: Path) -> list[dict]:
     epochs = np.array([r["epoch"] for r in rows])
     success = np.array([r["success"] for r in rows], float)  # (epochs, members)
     cap = np.array([r["cap"] for r in rows], float) if "cap" in rows[0] else None
+    sub = (np.array([r["subgoal_success"] for r in rows], float)   # (epochs, members, I)
+           if "subgoal_success" in rows[0] else None)
     out = []
     fmt = lambda v: f"{v:g}" if isinstance(v, (int, float)) else str(v)
     for point, idx in groups.items():
@@ -53,6 +55,7 @@ def curves_of(run_dir: Path) -> list[dict]:
                     "agent": cfg["agent"], "variant": values.get("variant", cfg["variant"]),
                     "epochs": epochs,
                     "success": success[:, idx],
+                    "subgoal_success": None if sub is None else sub[:, idx],
                     "cap": None if cap is None else float(cap[:, idx].mean())})
     return out
 
@@ -170,6 +173,9 @@ def main(argv=None) -> int:
     p.add_argument("--figure", default=None,
                    help="learning-curve figure to write (default curves.png; none with --video)")
     p.add_argument("--title", default=None, help="figure title")
+    p.add_argument("--subgoal-figure", default=None,
+                   help="also draw the per-subgoal success of the demonstration-mode tests "
+                        "(the S behind AE), one panel per run and grid point")
     p.add_argument("--panels", action="store_true",
                    help="one panel per run (task / agent), its grid points as lines: Fig. 4.9")
     p.add_argument("--early", type=int, default=5, help="report mean success over epochs 1..N")
@@ -203,6 +209,13 @@ def main(argv=None) -> int:
                   for r in args.runs if (cs := curves_of(Path(r)))]
     io.plot_curves(curves, Path(args.figure), args.title, panels)
     print(f"figure: {args.figure}")
+    if args.subgoal_figure:
+        sub_panels = [(c["label"], [{"label": f"subgoal {i + 1}", "epochs": c["epochs"],
+                                     "success": c["subgoal_success"][..., i]}
+                                    for i in range(c["subgoal_success"].shape[-1])])
+                      for c in curves if c["subgoal_success"] is not None]
+        io.plot_curves([], Path(args.subgoal_figure), args.title, sub_panels)
+        print(f"subgoal figure: {args.subgoal_figure}")
     return 0
 
 

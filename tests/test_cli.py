@@ -165,3 +165,10 @@ def test_fig4_9_manipulation_script_resumes_in_chunks(tmp_path):
     rows = [json.loads(l) for l in (tmp_path / "chest_push-ddpg" / "metrics.jsonl").open()]
     assert [r["epoch"] for r in rows] == [1, 2] and len(rows[0]["success"]) == 3
     assert "resumed from epoch 1" in (tmp_path / "chest_push-ddpg.log").read_text()
+
+
+def test_eval_draws_the_subgoal_curves(tmp_path):
+    run = str(ROOT / "bench" / "results" / "gdk25_fig4_9b")
+    sub = tmp_path / "sub.png"
+    assert eval_cli.main([run, "--figure", str(tmp_path / "f.png"), "--subgoal-figure", str(sub)]) == 0
+    assert sub.stat().st_size > 10_000   # three panels (one per variant) of three subgoal curves
