@@ -170,6 +170,20 @@ class ChestEnv(scene.GripperEnv):
     def chest_xml(self) -> str:
         raise NotImplementedError
 
+    def _chest_body(self, closing_wall: str, door_geoms: str) -> str:
+        """The chest's back and side walls, the task's fixed wall (``closing_wall``) and the
+        sliding door body (joint along ``door_axis`` from ``door_origin``) with its geoms."""
+        ox, oy, oz = self.door_origin
+        ax = " ".join(f"{a:g}" for a in self.door_axis)
+        return (_box("chest_back", (0, 0, 0), (0.005, 0.07, 0.05), 0)
+                + closing_wall
+                + _box("chest_left", (0.05, 0.065, 0), (0.045, 0.005, 0.05), WALL)
+                + _box("chest_right", (0.05, -0.065, 0), (0.045, 0.005, 0.05), WALL)
+                + f'<body name="door" pos="{ox} {oy} {oz}">'
+                f'<joint name="door" type="slide" axis="{ax}" range="0 {self.door_upper}" '
+                f'damping="{DOOR_DAMPING}"/>'
+                + door_geoms + "</body>")
+
     def objects_xml(self) -> str:
         block = scene.block_xml("block", (-0.47, 0.1, scene.BLOCK_Z), scene.COLORS[0],
                                 mass=self.config.scene.block_mass)
@@ -312,19 +326,11 @@ class ChestPush(ChestEnv):
     with_width = False
 
     def chest_xml(self) -> str:
-        w = WALL
-        ox, oy, oz = self.door_origin
         h = FRONT_HANDLE_Y
-        return (_box("chest_back", (0, 0, 0), (0.005, 0.07, 0.05), 0)
-                + _box("chest_lid", (0.05, 0, 0.056), (0.055, 0.07, 0.005), w)
-                + _box("chest_left", (0.05, 0.065, 0), (0.045, 0.005, 0.05), w)
-                + _box("chest_right", (0.05, -0.065, 0), (0.045, 0.005, 0.05), w)
-                + f'<body name="door" pos="{ox} {oy} {oz}">'
-                f'<joint name="door" type="slide" axis="0 1 0" range="0 {self.door_upper}" '
-                f'damping="{DOOR_DAMPING}"/>'
-                + _box("door", (0, 0, 0), (0.005, 0.07, 0.05), w, "0.3 0.3 0.3 1", 0.05)
-                + _handle((0.005, h, FRONT_HANDLE_Z), (0.045, h, FRONT_HANDLE_Z))
-                + "</body>")
+        return self._chest_body(
+            _box("chest_lid", (0.05, 0, 0.056), (0.055, 0.07, 0.005), WALL),
+            _box("door", (0, 0, 0), (0.005, 0.07, 0.05), WALL, "0.3 0.3 0.3 1", 0.05)
+            + _handle((0.005, h, FRONT_HANDLE_Z), (0.045, h, FRONT_HANDLE_Z)))
 
     def goal_for(self, chest_pos):
         c = self.centre(chest_pos)
@@ -444,18 +450,10 @@ class ChestPickAndPlace(ChestEnv):
     with_width = True
 
     def chest_xml(self) -> str:
-        w = WALL
-        ox, oy, oz = self.door_origin
-        return (_box("chest_back", (0, 0, 0), (0.005, 0.07, 0.05), 0)
-                + _box("chest_front", (0.10, 0, 0), (0.005, 0.07, 0.05), w)
-                + _box("chest_left", (0.05, 0.065, 0), (0.045, 0.005, 0.05), w)
-                + _box("chest_right", (0.05, -0.065, 0), (0.045, 0.005, 0.05), w)
-                + f'<body name="door" pos="{ox} {oy} {oz}">'
-                f'<joint name="door" type="slide" axis="-1 0 0" range="0 {self.door_upper}" '
-                f'damping="{DOOR_DAMPING}"/>'
-                + _box("lid", (0, 0, 0), (0.055, 0.07, 0.005), w, "0.3 0.3 0.3 1", 0.05)
-                + _handle(*LID_HANDLE)
-                + "</body>")
+        return self._chest_body(
+            _box("chest_front", (0.10, 0, 0), (0.005, 0.07, 0.05), WALL),
+            _box("lid", (0, 0, 0), (0.055, 0.07, 0.005), WALL, "0.3 0.3 0.3 1", 0.05)
+            + _handle(*LID_HANDLE))
 
     def goal_for(self, chest_pos):
         return self._goal(self.centre(chest_pos), self.top(chest_pos), DROP_WIDTH)
