@@ -48,3 +48,14 @@ def test_segment_her_never_relabels_across_an_option_boundary():
             s, en = starts[e, k], ends[e, k]
             ok |= (gi == -1.0 - s) if gi < 0 else (ti + 1 <= gi <= en)
         assert ok, (ti, gi)
+
+
+def test_memory_table_counts_the_real_bytes():
+    from mjxa2 import memory
+    params = {"w": jnp.zeros((256, 256)), "b": jnp.zeros(256)}
+    buf = replay.init(1000, 10, 5, 2, 3)
+    assert memory.tree_bytes(params) == (256 * 256 + 256) * 4
+    expect = memory.tree_bytes(buf)
+    assert expect == sum(x.nbytes for x in jax.tree.leaves(buf)) > 100 * 11 * 5 * 4
+    text = memory.table({"low": {"params": params, "replay": buf}, "high": {"params": params}})
+    assert text.splitlines()[-1].split()[1] == f"{2 * memory.tree_bytes(params) / 2**20:.2f}"
