@@ -34,3 +34,315 @@ def segment_rows(new_segment: jax.Array, goal: jax.Array, length: jax.Array, max
     row_end = jnp.full(max_rows, length, jnp.int32).at[ends_of].set(t, mode="drop")
     row_goal = jnp.zeros((max_rows, goal.shape[-1]), goal.dtype).at[at].set(goal, mode="drop")
     return row_start, row_end, row_goal, jnp.minimum(n, max_rows).astype(jnp.int32)
+
+
+# --------------------------------------------------------------------------------------------
+# Option tasks and the parallel training loop (Algorithm 2)
+# --------------------------------------------------------------------------------------------
+
+import dataclasses  # noqa: E402
+from typing import Any, Callable, NamedTuple  # noqa: E402
+
+from flax import struct  # noqa: E402
+
+from mjxa2 import explore, replay  # noqa: E402
+from mjxa2.agents import giol  # noqa: E402
+
+MODES = ("parallel", "separate")
+
+
+class OptionTask(NamedTuple):
+    """What UOF needs from a task besides the GoalEnv API (thesis 5.3.2).
+
+    ``option_goals(state) -> (I, G)``: the desired low-level goal of every subtask in the current
+    state (its components track the state every step); ``chain(state) -> (K,)``: the subtasks
+    of this episode's desired outcome in order (the abstract demonstration); ``high_goal(state)
+    -> (I,)``: the desired high-level goal g_H+ (binary). m_H(s) is derived: subtask i is
+    achieved where ``goal_achieved(m_L(s), option_goals(s)[i])``.
+    """
+    env: Any
+    num_options: int
+    option_goals: Callable
+    chain: Callable
+    high_goal: Callable
+
+
+def chain_task(env) -> OptionTask:
+    """Any A2 task as an option task: its subgoals are the options, the chain is their order and
+    the desired high-level goal is "the final subgoal achieved" (one-hot of the last)."""
+    I = env.num_subgoals
+    return OptionTask(env, I, env.subgoals, lambda s: jnp.arange(I, dtype=jnp.int32),
+                      lambda s: jax.nn.one_hot(I - 1, I))
+
+
+def high_achieved(task: OptionTask, achieved_goal: jax.Array, goals: jax.Array) -> jax.Array:
+    """m_H(s) (I,): which subtasks' low-level goals are achieved in the state."""
+    return task.env.goal_achieved(achieved_goal[None], goals).astype(jnp.float32)
+
+
+def high_reward(m_h: jax.Array, g_h: jax.Array) -> jax.Array:
+    """r_H = 1[m_H(s') = g_H+] − 1 (element-wise equality, thesis 5.3.2)."""
+    return jnp.all(m_h == g_h, axis=-1).astype(jnp.float32) - 1.0
+
+
+@dataclasses.dataclass(frozen=True)
+class UOFConfig:
+    """Schedule of parallel UOF training (original-code-notes.md, UOF)."""
+
+    cycles: int = 50
+    """cycles per epoch"""
+    episodes: int = 16
+    """episodes per cycle, rolled out as parallel envs"""
+    low_updates: int = 40
+    """DDPG steps per cycle"""
+    high_updates: int = 40
+    """GIOL steps per cycle"""
+    batch_size: int = 128
+    """mini-batch size of both levels"""
+    buffer_capacity: int = 1_000_000
+    """transitions per level"""
+    her_k: int = 4
+    """low-level hindsight goals per transition (future, within the option segment)"""
+    test_episodes: int = 30
+    """test episodes per evaluation (each of the two kinds)"""
+    test_steps: int = 50
+    """steps of a test episode"""
+
+
+@struct.dataclass
+class UOFParams:
+    """Per-member plain numbers: η, τ_S, AE on/off, and which levels learn (``separate`` mode
+    runs the low level alone with η = 1, then the high level on the frozen option)."""
+    eta: jax.Array
+    tau_s: jax.Array
+    adaptive: jax.Array
+    train_low: jax.Array
+    train_high: jax.Array
+
+
+@struct.dataclass
+class HighBuffer:
+    """Flat ring of high-level transitions."""
+    data: giol.HighTransition
+    ptr: jax.Array
+    n: jax.Array
+
+
+@struct.dataclass
+class UOFState:
+    low: Any
+    high: Any
+    low_buffer: replay.Buffer
+    high_buffer: HighBuffer
+    success: jax.Array      # (I,) Polyak-averaged per-subtask success (A2 for the option)
+    hp: UOFParams
+    key: jax.Array
+    env_steps: jax.Array
+    episodes: jax.Array     # training episodes so far (high-level ε decay)
+    epoch: jax.Array
+
+
+def make_rollout(task: OptionTask, low, high, steps: int):
+    """``rollout(low_state, high_state, key, demo[E], low_explore, high_eps)``: E episodes of
+    ``steps`` steps with both levels (Algorithm 2's inner loops). A new subtask is chosen at
+    step 0 and whenever the current one's low-level goal is achieved: by the demonstration (the
+    next subtask of the chain) where ``demo``, else ε-greedy by the high-level Q
+    (``high_eps=None``: greedy). ``low_explore``: per-subtask exploration pytree or None."""
+    env, I = task.env, task.num_options
+    reset, step = jax.vmap(env.reset), jax.vmap(env.step)
+    option_goals, chain, high_goal = (jax.vmap(f) for f in (task.option_goals, task.chain,
+                                                           task.high_goal))
+    m_high = jax.vmap(lambda ag, g: high_achieved(task, ag, g))
+
+    def rollout(low_state, high_state, key, demo, low_explore=None, high_eps=None):
+        E = demo.shape[0]
+        k_reset, k_steps = jax.random.split(key)
+        s0 = reset(jax.random.split(k_reset, E))
+        chains, g_h = chain(s0), high_goal(s0)
+        K, rows = chains.shape[1], jnp.arange(E)
+
+        def body(carry, xs):
+            state, option, ptr, choose, done_h = carry
+            t, k = xs
+            k_h, k_l = jax.random.split(k)
+            obs, ag = state.obs["observation"], state.obs["achieved_goal"]
+            goals = option_goals(state)
+            picked = high.act(high_state, obs, g_h, k_h, high_eps)
+            demo_opt = chains[rows, jnp.minimum(ptr, K - 1)]
+            option = jnp.where(choose, jnp.where(demo, demo_opt, picked), option)
+            g_l = goals[rows, option]
+            ex = None if low_explore is None else jax.tree.map(lambda x: x[option], low_explore)
+            action = low.act(low_state, obs, g_l, k_l, ex)
+            nxt = step(state, action)
+            ag2 = nxt.obs["achieved_goal"]
+            b = env.goal_achieved(ag2, g_l)
+            m_h2 = m_high(ag2, option_goals(nxt))
+            r_h = high_reward(m_h2, g_h)
+            ptr = jnp.where(b & (demo_opt == option), ptr + 1, ptr)
+            out = dict(obs=obs, ag=ag, action=action, goal=g_l, new=choose, option=option,
+                       achieved=b, r_h=r_h, next_obs=nxt.obs["observation"],
+                       fault=jax.vmap(env.physics_fault)(nxt), before_success=~done_h)
+            return (nxt, option, ptr, b, done_h | (r_h == 0)), out
+
+        init = (s0, jnp.zeros(E, jnp.int32), jnp.zeros(E, jnp.int32), jnp.ones(E, bool),
+                jnp.zeros(E, bool))
+        (last, _, _, _, done_h), out = jax.lax.scan(
+            body, init, (jnp.arange(steps), jax.random.split(k_steps, steps)))
+        out = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), out)      # (E, T, ...)
+        out["obs_all"] = jnp.concatenate([out["obs"], last.obs["observation"][:, None]], 1)
+        out["ag_all"] = jnp.concatenate([out["ag"], last.obs["achieved_goal"][:, None]], 1)
+        out["high_goal"], out["high_success"] = g_h, done_h
+        return out
+
+    return rollout
+
+
+def option_success(out, num_options: int) -> jax.Array:
+    """Per-subtask success of a rollout: of the option segments that pursued subtask i, the
+    share that achieved it (0 where it was never pursued)."""
+    hit = jax.nn.one_hot(out["option"], num_options) * out["achieved"][..., None]
+    tried = jax.nn.one_hot(out["option"], num_options) * out["new"][..., None]
+    tried, hit = jnp.sum(tried, (0, 1)), jnp.sum(hit, (0, 1))
+    return jnp.where(tried > 0, hit / jnp.maximum(tried, 1), 0.0)
+
+
+def actions_per_subtask(out, valid) -> jax.Array:
+    """Low-level actions per achieved subtask until the high-level goal is first achieved
+    (thesis Fig. 5.6b), over the ``valid`` episodes."""
+    live = out["before_success"] & valid[:, None]
+    return jnp.sum(live) / jnp.maximum(jnp.sum(out["achieved"] & live), 1)
+
+
+def _where_tree(mask, new, old):
+    return jax.tree.map(lambda n, o: jnp.where(mask, n, o), new, old)
+
+
+def make_train(task: OptionTask, low, high, cfg: UOFConfig):
+    """Pure ``init(key, hp)`` and ``train_epoch(state) -> (state, metrics)`` of one member
+    (Algorithm 2); :func:`vmapped` runs members as one program."""
+    env, I = task.env, task.num_options
+    T, E = env.episode_length, cfg.episodes
+    train_rollout = make_rollout(task, low, high, T)
+    test_rollout = make_rollout(task, low, high, cfg.test_steps)
+    rows_fn = jax.vmap(lambda n, g, l: segment_rows(n, g, l, T))
+
+    def init(key, hp: UOFParams) -> UOFState:
+        k_low, k_high, key = jax.random.split(key, 3)
+        low_buffer = replay.init(cfg.buffer_capacity, T, env.obs_size, env.goal_size, T,
+                                 (env.action_size,), jnp.float32)
+        z = lambda *shape, dtype=jnp.float32: jnp.zeros((cfg.buffer_capacity, *shape), dtype)
+        data = giol.HighTransition(z(env.obs_size), z(I), z(dtype=jnp.int32), z(), z(),
+                                   z(env.obs_size), z())
+        return UOFState(low=low.init(k_low), high=high.init(k_high), low_buffer=low_buffer,
+                        high_buffer=HighBuffer(data, jnp.int32(0), jnp.int32(0)),
+                        success=jnp.zeros(I), hp=hp, key=key, env_steps=jnp.int32(0),
+                        episodes=jnp.int32(0), epoch=jnp.int32(0))
+
+    def insert_high(buf: HighBuffer, tr: giol.HighTransition, valid):
+        """Write the valid rows of ``tr`` (N, ...) after ``ptr`` (invalid rows are dropped)."""
+        n = valid.shape[0]
+        pos = jnp.cumsum(valid) - 1
+        idx = jnp.where(valid, (buf.ptr + pos) % cfg.buffer_capacity, cfg.buffer_capacity)
+        data = jax.tree.map(lambda d, x: d.at[idx].set(x.astype(d.dtype), mode="drop"),
+                            buf.data, tr)
+        k = jnp.sum(valid).astype(jnp.int32)
+        del n
+        return HighBuffer(data, (buf.ptr + k) % cfg.buffer_capacity,
+                          jnp.minimum(buf.n + k, cfg.buffer_capacity))
+
+    def cycle(st: UOFState, _):
+        key, k_roll, k_low, k_high = jax.random.split(st.key, 4)
+        demo = jax.numpy.arange(E) >= E - jnp.round(st.hp.eta * E)
+        explore_low = low.exploration(st.success, st.env_steps, st.hp.adaptive > 0.5)
+        out = train_rollout(st.low, st.high, k_roll, demo, explore_low,
+                            high.epsilon(st.episodes.astype(jnp.float32)))
+        faulted = jnp.any(out["fault"], axis=1)
+        length = jnp.where(faulted, 0, T).astype(jnp.int32)
+        start, end, goal, n_rows = rows_fn(out["new"], out["goal"], length)
+        low_buffer = replay.insert(st.low_buffer, replay.Episodes(
+            out["obs_all"], out["ag_all"], out["action"], length, jnp.zeros(E, bool),
+            start, end, goal, n_rows))
+        seen = jnp.broadcast_to(~faulted[:, None], out["ag_all"].shape[:2])
+        low_state = low.observe(st.low, out["obs_all"], out["ag_all"], seen)
+        g_h = jnp.broadcast_to(out["high_goal"][:, None], (E, T, I))
+        flat = lambda x: x.reshape(E * T, *x.shape[2:])
+        tr = giol.HighTransition(flat(out["obs"]), flat(g_h), flat(out["option"]),
+                                 flat(out["r_h"]), flat(out["achieved"].astype(jnp.float32)),
+                                 flat(out["next_obs"]), jnp.ones(E * T))
+        valid = jnp.repeat(~faulted, T)
+        high_buffer = insert_high(st.high_buffer, tr, valid)
+        high_state = high.observe(st.high, out["obs_all"][:, :T], g_h,
+                                  jnp.broadcast_to(~faulted[:, None], (E, T)))
+
+        def low_step(s, k):
+            k1, k2 = jax.random.split(k)
+            batch = replay.sample(low_buffer, k1, cfg.batch_size, env.compute_reward,
+                                  "future", cfg.her_k)
+            s, m = low.update(s, batch, k2)
+            return s, m["loss"]
+
+        def high_step(s, k):
+            idx = jax.random.randint(k, (cfg.batch_size,), 0, jnp.maximum(high_buffer.n, 1))
+            s, m = high.update(s, jax.tree.map(lambda d: d[idx], high_buffer.data))
+            return s, m["loss"]
+
+        low_new, low_loss = jax.lax.scan(low_step, low_state, jax.random.split(k_low, cfg.low_updates))
+        high_new, high_loss = jax.lax.scan(high_step, high_state,
+                                           jax.random.split(k_high, cfg.high_updates))
+        low_state = _where_tree((st.hp.train_low > 0.5) & (low_buffer.cum_rows[-1] > 0),
+                                low_new, low_state)
+        high_state = _where_tree((st.hp.train_high > 0.5) & (high_buffer.n > 0),
+                                 high_new, high_state)
+        st = st.replace(low=low_state, high=high_state, low_buffer=low_buffer,
+                        high_buffer=high_buffer, key=key,
+                        env_steps=st.env_steps + jnp.sum(length),
+                        episodes=st.episodes + E)
+        return st, {"low_loss": jnp.mean(low_loss), "high_loss": jnp.mean(high_loss),
+                    "train_high_success": jnp.mean(out["high_success"] & ~faulted),
+                    "physics_faults": jnp.sum(faulted).astype(jnp.int32)}
+
+    def evaluate(st: UOFState, key):
+        """Greedy tests: the low level on the demonstrated chains (per-subtask success, the S
+        of A2's adaptive exploration, and the whole chain), then both levels together."""
+        n = cfg.test_episodes
+        k1, k2 = jax.random.split(key)
+        chain_out = test_rollout(st.low, st.high, k1, jnp.ones(n, bool))
+        high_out = test_rollout(st.low, st.high, k2, jnp.zeros(n, bool))
+        ok1, ok2 = ~jnp.any(chain_out["fault"], 1), ~jnp.any(high_out["fault"], 1)
+        return {"subtask_success": option_success(chain_out, I),
+                "low_success": jnp.mean(chain_out["high_success"] & ok1),
+                "success": jnp.mean(high_out["high_success"] & ok2),
+                "actions_per_subtask": actions_per_subtask(high_out, ok2)}
+
+    def train_epoch(st: UOFState):
+        st, m = jax.lax.scan(cycle, st, None, length=cfg.cycles)
+        key, k_eval = jax.random.split(st.key)
+        ev = evaluate(st, k_eval)
+        success = explore.update_success(st.success, ev["subtask_success"], st.hp.tau_s)
+        st = st.replace(key=key, success=success, epoch=st.epoch + 1)
+        metrics = {k: jnp.sum(v) if k == "physics_faults" else jnp.mean(v) for k, v in m.items()}
+        metrics.update(ev, S=success, env_steps=st.env_steps,
+                       high_epsilon=high.epsilon(st.episodes.astype(jnp.float32)))
+        return st, metrics
+
+    return init, train_epoch
+
+
+def vmapped(task: OptionTask, low, high, cfg: UOFConfig):
+    """``init(keys[M], hp[M])`` and ``train_epoch(state[M])`` jitted over a member axis (the
+    epoch donates its input)."""
+    init, train_epoch = make_train(task, low, high, cfg)
+    return (jax.jit(lambda keys, hp: jax.lax.map(lambda a: init(*a), (keys, hp))),
+            jax.jit(jax.vmap(train_epoch), donate_argnums=0))
+
+
+def params(eta=0.75, tau_s=0.3, adaptive=True, mode="parallel", phase=0) -> UOFParams:
+    """Member parameters; ``separate`` mode: phase 0 trains the option alone on demonstrations
+    (η = 1), phase 1 the high level alone on the frozen option."""
+    if mode not in MODES:
+        raise ValueError(f"unknown mode {mode!r}; valid: {', '.join(MODES)}")
+    f = lambda v: jnp.float32(v)
+    if mode == "separate":
+        return UOFParams(f(1.0 if phase == 0 else 0.0), f(tau_s), f(adaptive),
+                         f(phase == 0), f(phase == 1))
+    return UOFParams(f(eta), f(tau_s), f(adaptive), f(1.0), f(1.0))

@@ -59,3 +59,104 @@ def test_memory_table_counts_the_real_bytes():
     assert expect == sum(x.nbytes for x in jax.tree.leaves(buf)) > 100 * 11 * 5 * 4
     text = memory.table({"low": {"params": params, "replay": buf}, "high": {"params": params}})
     assert text.splitlines()[-1].split()[1] == f"{2 * memory.tree_bytes(params) / 2**20:.2f}"
+
+
+# ---- the parallel loop on a pure-JAX toy option task ---------------------------------------
+import dataclasses  # noqa: E402
+
+import pytest  # noqa: E402
+
+from envs_mjx.core import GoalEnv, State  # noqa: E402
+from mjxa2.agents import ddpg, giol  # noqa: E402
+
+
+@dataclasses.dataclass(frozen=True)
+class _PointConfig:
+    episode_length: int = 12
+
+
+class PointChain(GoalEnv):
+    """A point in the unit square; subtasks: reach landmark A, reach landmark B (the chain
+    A → B); the desired high-level goal is "at B" (one-hot of the last subtask)."""
+    obs_size, goal_size, num_subgoals, num_actions, distance_threshold = 6, 2, 2, 0, 0.08
+    action_size, backend = 2, "jax"
+
+    def __init__(self, config=_PointConfig()):
+        super().__init__(config)
+        self.episode_length = config.episode_length
+
+    def _obs(self, p, marks):
+        return {"observation": jnp.concatenate([p, marks.ravel()]), "achieved_goal": p,
+                "desired_goal": marks[1]}
+
+    def reset(self, rng):
+        k1, k2 = jax.random.split(rng)
+        marks = jax.random.uniform(k2, (2, 2), minval=0.2, maxval=0.8)
+        p = jax.random.uniform(k1, (2,), minval=0.3, maxval=0.7)
+        obs = self._obs(p, marks)
+        return State(pipeline_state=None, obs=obs, reward=jnp.float32(0), done=jnp.float32(0),
+                     info={"marks": marks})
+
+    def step(self, state, action):
+        p = jnp.clip(state.obs["achieved_goal"] + 0.12 * jnp.clip(action, -1, 1), 0, 1)
+        obs = self._obs(p, state.info["marks"])
+        return state.replace(obs=obs, reward=self.compute_reward(p, obs["desired_goal"]))
+
+    def subgoals(self, state):
+        return state.info["marks"]
+
+
+def _setup(cfg):
+    env = PointChain()
+    task = uof.chain_task(env)
+    low = ddpg.make_ddpg(env.obs_size, env.goal_size, env.action_size,
+                         ddpg.DDPGConfig(hidden=(32, 32)))
+    high = giol.make_giol(env.obs_size, task.num_options, task.num_options,
+                          giol.GIOLConfig(hidden=(32, 32), epsilon_episodes=400.0))
+    return env, task, low, high
+
+
+def test_rollout_switches_option_when_its_goal_is_achieved_and_demos_follow_the_chain():
+    env, task, low, high = _setup(None)
+    ro = jax.jit(uof.make_rollout(task, low, high, 12), static_argnums=())
+    ls, hs = low.init(jax.random.PRNGKey(0)), high.init(jax.random.PRNGKey(1))
+    demo = jnp.array([True, True, False, False] * 4)
+    out = ro(ls, hs, jax.random.PRNGKey(2), demo, low.exploration(jnp.zeros(2), 0, True), 1.0)
+    new, ach, opt = map(np.asarray, (out["new"], out["achieved"], out["option"]))
+    assert new[:, 0].all()
+    np.testing.assert_array_equal(new[:, 1:], ach[:, :-1])   # a new option right after success
+    # demonstrated episodes start with subtask 0 (A) and move to 1 (B) once A is reached
+    d = np.asarray(demo)
+    assert (opt[d, 0] == 0).all()
+    for e in np.where(d)[0]:
+        if ach[e].any():
+            t = int(np.argmax(ach[e]))
+            if t + 1 < 12:
+                assert opt[e, t + 1] == 1
+    assert out["high_goal"].shape == (16, 2) and np.asarray(out["high_goal"])[:, 1].all()
+
+
+def test_parallel_training_learns_both_levels_on_the_toy_task():
+    env, task, low, high = _setup(None)
+    cfg = uof.UOFConfig(cycles=10, episodes=8, low_updates=20, high_updates=20,
+                        batch_size=64, buffer_capacity=4000, test_episodes=16, test_steps=12)
+    init, epoch = uof.vmapped(task, low, high, cfg)
+    hp = jax.tree.map(lambda *x: jnp.stack(x), uof.params(eta=0.5), uof.params(eta=0.5))
+    st = init(jax.random.split(jax.random.PRNGKey(0), 2), hp)
+    first = None
+    for i in range(6):
+        st, m = epoch(st)
+        first = first if first is not None else float(jnp.mean(m["success"]))
+    assert np.isfinite(np.asarray(m["low_loss"])).all() and np.isfinite(np.asarray(m["high_loss"])).all()
+    assert float(jnp.mean(m["low_success"])) > 0.5, m["low_success"]
+    assert float(jnp.mean(m["success"])) > max(0.5, first + 0.3), (first, m["success"])
+    assert 1.0 <= float(jnp.mean(m["actions_per_subtask"])) <= 12.0
+    assert int(st.episodes[0]) == 6 * 10 * 8
+
+
+def test_separate_mode_parameters():
+    p0, p1 = uof.params(mode="separate", phase=0), uof.params(mode="separate", phase=1)
+    assert (float(p0.eta), float(p0.train_low), float(p0.train_high)) == (1.0, 1.0, 0.0)
+    assert (float(p1.train_low), float(p1.train_high)) == (0.0, 1.0)
+    with pytest.raises(ValueError, match="valid: parallel, separate"):
+        uof.params(mode="joint")
