@@ -74,6 +74,9 @@ class SceneConfig:
     """kg per block"""
     unroll: bool = False
     """unroll the substep loop (fewer device-side loop iterations, a larger program)"""
+    finger_max: float = FINGER_MAX
+    """pad distance from the centre when fully open (m); the finger width lies in
+    [0, 2 · finger_max]. The UOF stacking tasks use 0.05 (thesis 5.3.2: width in [0, 0.1])"""
 
 
 def block_xml(name: str, pos, color: str = COLORS[0], half: float = BLOCK_HALF,
@@ -113,12 +116,12 @@ def scene_xml(objects: str, cfg: SceneConfig, extra: str = "") -> str:
       <geom name="palm" type="box" size="0.012 0.05 0.01" pos="0 0 0.045" mass="0.2"
             rgba="0.4 0.4 0.4 1" contype="0" conaffinity="0"/>
       <body name="finger_l">
-        <joint name="finger_l" type="slide" axis="0 1 0" range="0 {FINGER_MAX}" damping="5"
+        <joint name="finger_l" type="slide" axis="0 1 0" range="0 {cfg.finger_max}" damping="5"
                armature="0.001"/>
         <geom name="finger_l" pos="0 {r} 0.01" {finger}/>
       </body>
       <body name="finger_r">
-        <joint name="finger_r" type="slide" axis="0 -1 0" range="0 {FINGER_MAX}" damping="5"
+        <joint name="finger_r" type="slide" axis="0 -1 0" range="0 {cfg.finger_max}" damping="5"
                armature="0.001"/>
         <geom name="finger_r" pos="0 {-r} 0.01" {finger}/>
       </body>
@@ -127,8 +130,8 @@ def scene_xml(objects: str, cfg: SceneConfig, extra: str = "") -> str:
   </worldbody>
   <equality><weld body1="mocap" body2="gripper" solref="0.01 1"/></equality>
   <actuator>
-    <position name="finger_l" joint="finger_l" kp="300" ctrlrange="0 {FINGER_MAX}"/>
-    <position name="finger_r" joint="finger_r" kp="300" ctrlrange="0 {FINGER_MAX}"/>
+    <position name="finger_l" joint="finger_l" kp="300" ctrlrange="0 {cfg.finger_max}"/>
+    <position name="finger_r" joint="finger_r" kp="300" ctrlrange="0 {cfg.finger_max}"/>
   </actuator>
   {extra}
 </mujoco>"""
@@ -187,33 +190,46 @@ class GripperEnv(GoalEnv):
         j = self.mj_model.joint(name).id
         return int(self.mj_model.jnt_qposadr[j]), int(self.mj_model.jnt_dofadr[j])
 
-    def physics_reset(self, qpos: jax.Array) -> mjx.Data:
-        """A resting ``mjx.Data`` at ``qpos`` (gripper pose included), mocap at the tip."""
+    def physics_reset(self, qpos: jax.Array, sys: mjx.Model | None = None) -> mjx.Data:
+        """A resting ``mjx.Data`` at ``qpos`` (gripper pose included), mocap at the tip.
+        ``sys`` replaces ``self.sys`` (e.g. with per-episode geom sizes)."""
+        sys = self.sys if sys is None else sys
         data = mjx.make_data(self.sys)
         tip = qpos[self._gripper_qpos:self._gripper_qpos + 3]
-        ctrl = jnp.full(self.mj_model.nu, FINGER_MAX)
+        ctrl = jnp.full(self.mj_model.nu, self.scene.finger_max)
         data = data.replace(qpos=qpos, mocap_pos=data.mocap_pos.at[0].set(tip), ctrl=ctrl)
-        return mjx.forward(self.sys, data)
+        return mjx.forward(sys, data)
 
     def initial_qpos(self) -> jax.Array:
         """``qpos0`` of the model (bodies where the MJCF puts them), fingers open."""
         q = jnp.asarray(self.mj_model.qpos0)
-        return q.at[self._finger_qpos].set(FINGER_MAX)
+        return q.at[self._finger_qpos].set(self.scene.finger_max)
 
-    def physics_step(self, data: mjx.Data, action: jax.Array) -> mjx.Data:
+    def physics_step(self, data: mjx.Data, action: jax.Array, yaw: jax.Array | None = None,
+                     sys: mjx.Model | None = None) -> mjx.Data:
         """One control step: mocap target = tip + a[:3]·max_move (clipped to the workspace),
-        interpolated over the substeps; finger targets (a[3] + 1)/2 · 0.035."""
+        interpolated over the substeps; finger targets (a[3] + 1)/2 · ``finger_max``.
+        ``yaw`` (rad), when given, is a target yaw of the mocap about the world z axis, also
+        interpolated from the mocap's current yaw; ``sys`` replaces ``self.sys``."""
+        sys = self.sys if sys is None else sys
         a = jnp.clip(action, -1.0, 1.0)
         start = data.mocap_pos[0]
         target = jnp.clip(self.tip_pos(data) + a[:3] * self.scene.max_move, self._lo, self._hi)
-        fingers = jnp.full(self.mj_model.nu, (a[3] + 1.0) * 0.5 * FINGER_MAX)
+        fingers = jnp.full(self.mj_model.nu, (a[3] + 1.0) * 0.5 * self.scene.finger_max)
         data = data.replace(ctrl=fingers)
         n = self.scene.substeps
+        if yaw is not None:
+            q0 = data.mocap_quat[0]
+            yaw0 = 2.0 * jnp.arctan2(q0[3], q0[0])
 
         def sub(i, d):
             frac = (i + 1.0) / n
             d = d.replace(mocap_pos=d.mocap_pos.at[0].set(start + frac * (target - start)))
-            return mjx.step(self.sys, d)
+            if yaw is not None:
+                h = 0.5 * (yaw0 + frac * (yaw - yaw0))
+                quat = jnp.array([jnp.cos(h), 0.0, 0.0, jnp.sin(h)])
+                d = d.replace(mocap_quat=d.mocap_quat.at[0].set(quat))
+            return mjx.step(sys, d)
 
         return jax.lax.fori_loop(0, n, sub, data, unroll=n if self.scene.unroll else 1)
 
