@@ -75,6 +75,19 @@ def chain_task(env) -> OptionTask:
                       lambda s: jax.nn.one_hot(I - 1, I))
 
 
+def stacking_task(env) -> OptionTask:
+    """A UOF stacking task (:mod:`envs_mjx.stacking`): its subtasks are the options, the chain
+    is that of the episode's drawn outcome."""
+    chains = jnp.asarray(env.chains, jnp.int32)
+    return OptionTask(env, env.num_subtasks, env.subtask_goals,
+                      lambda s: chains[s.info["outcome"]], env.high_desired_goal)
+
+
+def option_task(env) -> OptionTask:
+    """The option view of any task: native for the stacking suite, else :func:`chain_task`."""
+    return stacking_task(env) if hasattr(env, "subtask_goals") else chain_task(env)
+
+
 def high_achieved(task: OptionTask, achieved_goal: jax.Array, goals: jax.Array) -> jax.Array:
     """m_H(s) (I,): which subtasks' low-level goals are achieved in the state."""
     return task.env.goal_achieved(achieved_goal[None], goals).astype(jnp.float32)
@@ -210,7 +223,8 @@ def actions_per_subtask(out, valid) -> jax.Array:
     """Low-level actions per achieved subtask until the high-level goal is first achieved
     (thesis Fig. 5.6b), over the ``valid`` episodes."""
     live = out["before_success"] & valid[:, None]
-    return jnp.sum(live) / jnp.maximum(jnp.sum(out["achieved"] & live), 1)
+    n = jnp.sum(out["achieved"] & live)
+    return jnp.where(n > 0, jnp.sum(live) / jnp.maximum(n, 1), jnp.nan)
 
 
 def _where_tree(mask, new, old):

@@ -54,6 +54,21 @@ def test_bad_input(capsys, argv, match):
     fails(capsys, argv, match)
 
 
+@pytest.mark.parametrize("argv, match", [
+    (["uof", "--task", "9"], "valid: 1, 2, 3, 4, pyramid, rotation, rbs1, rbs2"),
+    (["uof", "--mode", "joint"], "valid: parallel, separate"),
+    (["uof", "--demo", "1.5"], "--demo must lie in [0, 1]"),
+    (["uof", "--grid", "demo=0,2"], "--grid demo values must lie in [0, 1]"),
+    (["uof", "--grid", "eta=0.5"], "NAME in demo, ae"),
+    (["uof", "--grid", "ae=0.5"], "must be 0 or 1"),
+    (["uof", "--mode", "separate", "--epochs", "10"], "must exceed --pretrain-epochs"),
+    (["uof", "--resume"], "--resume needs --out"),
+    (["uof", "--seeds", "0"], "--seeds must be >= 1"),
+])
+def test_uof_bad_input(capsys, argv, match):
+    fails(capsys, argv, match)
+
+
 def test_out_and_resume_errors(capsys, tmp_path):
     fails(capsys, ["--resume", "--out", str(tmp_path / "nothing")], "no run with a checkpoint")
     run = tmp_path / "run"

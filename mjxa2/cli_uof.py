@@ -1,0 +1,216 @@
+"""``python train.py uof [options]``: UOF on the stacking suite (thesis ch. 5, Algorithm 2).
+
+Seeds × a grid of demonstration proportions η (``--grid demo=0,0.25,...``) and AE on/off
+(``--grid ae=1,0``) run as one vmapped program. ``--mode separate`` pre-trains the universal
+option alone on demonstrations for ``--pretrain-epochs`` (thesis: 300), then trains the high
+level on the frozen option; ``parallel`` trains both from scratch. Writes ``config.json``,
+``metrics.jsonl`` and a checkpoint into ``--out``; ``--resume`` continues. Bad input exits with
+code 2 and one line, before any compilation.
+
+Settings (thesis 5.4.1; original-code-notes.md): both levels Adam 1e-3, batch 128, γ 0.98,
+Polyak τ 0.1, 40 steps per cycle; low-level targets clipped to [−25, 0], high-level to [−T, 0];
+τ_S = 0.3 as in chapter 4 (the thesis; the authors' UOF code used 0.05).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import itertools
+import os
+import sys
+import time
+from pathlib import Path
+
+#: task → epochs of the authors' code (original-code-notes.md)
+THESIS_EPOCHS = {"uof_task1": 301, "uof_task2": 801, "uof_task3": 1001, "uof_task4": 1501,
+                 "uof_pyramid": 2001, "uof_rotation": 301}
+TASKS = ("uof_task1", "uof_task2", "uof_task3", "uof_task4", "uof_pyramid", "uof_rotation",
+         "uof_rbs1", "uof_rbs2")
+GRID = ("demo", "ae")
+_RESUMABLE = {"epochs", "checkpoint_every", "quiet", "resume", "out"}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        sys.exit(2)
+
+
+def fail(message: str):
+    sys.stderr.write(f"train.py uof: error: {message}\n")
+    sys.exit(2)
+
+
+def build_parser():
+    p = _Parser(prog="train.py uof", description=__doc__,
+                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", default="1", help="1 | 2 | 3 | 4 | pyramid | rotation (or uof_*)")
+    p.add_argument("--mode", default="parallel", help="parallel | separate")
+    p.add_argument("--demo", type=float, default=0.75, help="demonstration proportion η ∈ [0, 1]")
+    p.add_argument("--no-ae", action="store_true", help="plain ε-Gaussian at the low level")
+    p.add_argument("--tau-s", type=float, default=0.3, help="success-rate Polyak rate τ_S ∈ (0, 1]")
+    p.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
+                   help="sweep demo (η) or ae (1/0) in one program")
+    p.add_argument("--seeds", type=int, default=3, help="seeds, run as one program")
+    p.add_argument("--epochs", type=int, default=None, help="epochs (default: the authors')")
+    p.add_argument("--pretrain-epochs", type=int, default=300,
+                   help="separate mode: epochs of option pre-training")
+    p.add_argument("--cycles", type=int, default=50, help="cycles per epoch")
+    p.add_argument("--episodes", type=int, default=16, help="episodes per cycle")
+    p.add_argument("--updates", type=int, default=40, help="gradient steps per cycle and level")
+    p.add_argument("--buffer", type=float, default=1e6, help="replay capacity per level")
+    p.add_argument("--test-episodes", type=int, default=30, help="test episodes per kind")
+    p.add_argument("--out", default=None, help="run directory (default runs/uof-<task>-<mode>-<time>)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument("--checkpoint-every", type=int, default=1, help="epochs between checkpoints")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def _grid(specs):
+    grid = {}
+    for spec in specs:
+        name, sep, values = spec.partition("=")
+        if not sep or name not in GRID:
+            fail(f"bad --grid {spec!r}: use NAME=V1,V2,... with NAME in {', '.join(GRID)}")
+        try:
+            vals = [float(v) for v in values.split(",") if v.strip()]
+        except ValueError:
+            fail(f"bad --grid {spec!r}: values must be numbers")
+        if name == "demo" and not all(0 <= v <= 1 for v in vals):
+            fail(f"--grid demo values must lie in [0, 1], got {values}")
+        if name == "ae" and not set(vals) <= {0.0, 1.0}:
+            fail(f"--grid ae values must be 0 or 1, got {values}")
+        grid[name] = vals
+    return grid
+
+
+def validate(args) -> dict:
+    from mjxa2 import uof
+    task = args.task if args.task.startswith("uof_") else f"uof_task{args.task}" \
+        if args.task.isdigit() else f"uof_{args.task}"
+    if task not in TASKS:
+        fail(f"unknown task {args.task!r}; valid: 1, 2, 3, 4, pyramid, rotation, rbs1, rbs2")
+    if args.mode not in uof.MODES:
+        fail(f"unknown mode {args.mode!r}; valid: {', '.join(uof.MODES)}")
+    if not 0 <= args.demo <= 1:
+        fail(f"--demo must lie in [0, 1], got {args.demo}")
+    if not 0 < args.tau_s <= 1:
+        fail(f"--tau-s must lie in (0, 1], got {args.tau_s}")
+    for name, value, low in (("--seeds", args.seeds, 1), ("--cycles", args.cycles, 1),
+                             ("--episodes", args.episodes, 1), ("--updates", args.updates, 0),
+                             ("--test-episodes", args.test_episodes, 1),
+                             ("--pretrain-epochs", args.pretrain_epochs, 1),
+                             ("--checkpoint-every", args.checkpoint_every, 0)):
+        if value < low:
+            fail(f"{name} must be >= {low}, got {value}")
+    if args.epochs is not None and args.epochs < 1:
+        fail(f"--epochs must be >= 1, got {args.epochs}")
+    if args.buffer < 1:
+        fail(f"--buffer must be >= 1, got {args.buffer:g}")
+    grid = _grid(args.grid)
+    epochs = args.epochs or THESIS_EPOCHS.get(task, 301)
+    if args.mode == "separate" and epochs <= args.pretrain_epochs:
+        fail(f"--mode separate: --epochs ({epochs}) must exceed --pretrain-epochs "
+             f"({args.pretrain_epochs})")
+    points = [dict(zip(grid, v)) for v in itertools.product(*grid.values())] or [{}]
+    members = [{"seed": s, "demo": pt.get("demo", args.demo),
+                "ae": bool(pt.get("ae", 0.0 if args.no_ae else 1.0))}
+               for pt in points for s in range(args.seeds)]
+    return {"experiment": "uof", "task": task, "mode": args.mode, "epochs": epochs,
+            "pretrain_epochs": args.pretrain_epochs if args.mode == "separate" else None,
+            "tau_s": args.tau_s, "grid": grid, "members": members,
+            "run": {"cycles": args.cycles, "episodes": args.episodes,
+                    "low_updates": args.updates, "high_updates": args.updates,
+                    "batch_size": 128, "buffer_capacity": int(args.buffer), "her_k": 4,
+                    "test_episodes": args.test_episodes},
+            "checkpoint_every": args.checkpoint_every}
+
+
+def member_params(config: dict, phase: int):
+    import jax
+    import jax.numpy as jnp
+
+    from mjxa2 import uof
+    hps = [uof.params(eta=m["demo"], tau_s=config["tau_s"], adaptive=m["ae"],
+                      mode=config["mode"], phase=phase) for m in config["members"]]
+    return jax.tree.map(lambda *x: jnp.stack(x), *hps)
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    config = validate(args)
+    from mjxa2 import io
+    if args.out is None:
+        if args.resume:
+            fail("--resume needs --out RUN_DIR")
+        out = Path("runs") / f"uof-{config['task']}-{config['mode']}-{time.strftime('%Y%m%d-%H%M%S')}"
+    else:
+        out = Path(args.out)
+        if args.resume:
+            if not io.has_checkpoint(out):
+                fail(f"--resume: no run with a checkpoint in {out}")
+            old = io.load_config(out)
+            diff = sorted(k for k in set(old) | set(config) if k not in _RESUMABLE
+                          and k not in ("env", "versions")
+                          and io.to_jsonable(old.get(k)) != io.to_jsonable(config.get(k)))
+            if diff:
+                fail(f"--resume: {out} holds a different run (differs in: {', '.join(diff)})")
+        elif out.exists() and any(out.iterdir()):
+            fail(f"{out} already holds a run; choose another --out or pass --resume")
+
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(".jax_cache").resolve()))
+    import jax
+    import numpy as np
+    from tqdm import tqdm
+
+    import envs_mjx
+    from mjxa2 import uof
+    from mjxa2.agents import ddpg, giol
+
+    jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+    env = envs_mjx.make(config["task"])
+    task = uof.option_task(env)
+    low = ddpg.make_ddpg(env.obs_size, env.goal_size, env.action_size,
+                         ddpg.DDPGConfig(tau=0.1, value_clip=(-25.0, 0.0)))
+    high = giol.make_giol(env.obs_size, task.num_options, task.num_options,
+                          giol.GIOLConfig(value_clip=(-float(env.episode_length), 0.0)))
+    cfg = uof.UOFConfig(**config["run"], test_steps=env.config.test_episode_length)
+    config["env"] = dataclasses.asdict(env.config)
+    config["versions"] = {"jax": jax.__version__, "device": str(jax.devices()[0].device_kind)}
+    n = len(config["members"])
+    print(f"mjxa2 uof: {config['task']} ({task.num_options} subtasks), {config['mode']}, "
+          f"{n} member(s), {config['epochs']} epochs → {out}")
+    print("config:", {k: v for k, v in config.items() if k != "members"})
+
+    init, train_epoch = uof.vmapped(task, low, high, cfg)
+    keys = jax.vmap(jax.random.PRNGKey)(np.array([m["seed"] for m in config["members"]]))
+    state = init(keys, member_params(config, 0))
+    start = 0
+    if args.resume:
+        state = io.load_checkpoint(out, state)
+        start = int(np.asarray(state.epoch)[0])
+        io.truncate_metrics(out, start)
+        print(f"resumed from epoch {start}")
+    io.save_config(out, config)
+    pre = config["pretrain_epochs"]
+    t0 = time.time()
+    bar = tqdm(range(start, config["epochs"]), initial=start, total=config["epochs"],
+               desc="epochs", disable=args.quiet, dynamic_ncols=True)
+    for epoch in bar:
+        if pre is not None and epoch >= pre:
+            state = state.replace(hp=member_params(config, 1))
+        state, m = train_epoch(state)
+        m = jax.device_get(m)
+        row = {"epoch": epoch + 1, "env_steps": int(np.mean(m["env_steps"])),
+               "wall_s": round(time.time() - t0, 2), **{k: v for k, v in m.items() if k != "env_steps"}}
+        io.append_metrics(out, row)
+        tqdm.write(f"epoch {epoch + 1:4d}  high-level success {np.mean(m['success']):.3f}  "
+                   f"low-level (demo chain) {np.mean(m['low_success']):.3f}  "
+                   f"subtasks {np.round(np.mean(m['subtask_success'], 0), 2).tolist()}")
+        every = config["checkpoint_every"]
+        if every and ((epoch + 1) % every == 0 or epoch + 1 == config["epochs"]):
+            io.save_checkpoint(out, state)
+    bar.close()
+    return 0
