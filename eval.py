@@ -27,20 +27,25 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(2)
 
 
-def curves_of(run_dir: Path) -> list[dict]:
-    """One curve per grid point of a run: label, epochs, success[epochs, seeds], cap."""
+def curves_of(run_dir: Path, metric: str = "success") -> list[dict]:
+    """One curve per grid point of a run: label, epochs, success[epochs, seeds], cap.
+    ``metric`` picks the per-member metric drawn as "success" (e.g. ``low_success`` of a UOF
+    run: the option on the demonstrated chains)."""
     from mjxa2 import io
 
     cfg, rows = io.load_config(run_dir), io.load_metrics(run_dir)
     if not rows:
         return []
+    if metric not in rows[0]:
+        fail(f"{run_dir} has no metric {metric!r}; valid: "
+             + ", ".join(k for k, v in rows[0].items() if isinstance(v, list)))
     members = cfg["members"]
     grid_names = list(cfg.get("grid", {}))
     groups: dict[tuple, list[int]] = {}
     for i, m in enumerate(members):
         groups.setdefault(tuple(m[n] for n in grid_names), []).append(i)
     epochs = np.array([r["epoch"] for r in rows])
-    success = np.array([r["success"] for r in rows], float)  # (epochs, members)
+    success = np.array([r[metric] for r in rows], float)  # (epochs, members)
     cap = np.array([r["cap"] for r in rows], float) if "cap" in rows[0] else None
     sub = (np.array([r["subgoal_success"] for r in rows], float)   # (epochs, members, I)
            if "subgoal_success" in rows[0] else None)
@@ -52,7 +57,8 @@ def curves_of(run_dir: Path) -> list[dict]:
         if grid_names:
             label += " " + ", ".join(f"{n}={fmt(v)}" for n, v in values.items())
         out.append({"label": label, "run": str(run_dir), "task": cfg["task"],
-                    "agent": cfg["agent"], "variant": values.get("variant", cfg["variant"]),
+                    "agent": cfg.get("agent", cfg.get("experiment", "")),
+                    "variant": values.get("variant", cfg.get("variant", cfg.get("mode", ""))),
                     "epochs": epochs,
                     "success": success[:, idx],
                     "subgoal_success": None if sub is None else sub[:, idx],
@@ -166,6 +172,49 @@ def video(args) -> int:
     return 0
 
 
+def memory(args) -> int:
+    """``--memory``: bytes of parameters (with optimiser state and targets) and of replay per
+    level and per member, from the run's real state pytree (thesis Table 5.3)."""
+    from mjxa2 import io, memory as mem
+
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(".jax_cache").resolve()))
+    import jax
+
+    import envs_mjx
+    for r in args.runs:
+        run = Path(r)
+        cfg = io.load_config(run)
+        env_cfg = _saved_config(envs_mjx.default_config(cfg["task"]), cfg.get("env", {}))
+        env = envs_mjx.make(cfg["task"], **{f.name: getattr(env_cfg, f.name)
+                                             for f in dataclasses.fields(env_cfg)})
+        n = len(cfg["members"])
+        one = lambda tree: jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), tree)
+        if cfg.get("experiment") == "uof":
+            from mjxa2 import cli_uof, uof
+            from mjxa2.agents import ddpg, giol
+            task = uof.option_task(env)
+            low = ddpg.make_ddpg(env.obs_size, env.goal_size, env.action_size)
+            high = giol.make_giol(env.obs_size, task.num_options, task.num_options)
+            ucfg = uof.UOFConfig(**cfg["run"], test_steps=env.config.test_episode_length)
+            init, _ = uof.vmapped(task, low, high, ucfg)
+            keys = jax.ShapeDtypeStruct((n, 2), jax.numpy.uint32)
+            st = one(jax.eval_shape(init, keys, cli_uof.member_params(cfg, 0)))
+            entries = {"low level (universal option)": {"params": st.low, "replay": st.low_buffer},
+                       "high level (universal Q)": {"params": st.high, "replay": st.high_buffer}}
+        else:
+            from mjxa2 import loop, sweep
+            from mjxa2.agents import make as make_agent
+            agent = make_agent(cfg["agent"], env)
+            fields = {f.name for f in dataclasses.fields(loop.RunConfig)}
+            init, _ = loop.vmapped(env, agent, loop.RunConfig(
+                **{k: v for k, v in cfg["run"].items() if k in fields}))
+            st = one(jax.eval_shape(init, *sweep.member_inputs(cfg["members"])))
+            entries = {f"{cfg['agent']} agent": {"params": st.agent, "replay": st.buffer}}
+        print(f"{run} ({cfg['task']}), per member ({n} in the run):")
+        print(mem.table(entries))
+    return 0
+
+
 def main(argv=None) -> int:
     p = _Parser(prog="eval.py", description=__doc__,
                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -179,6 +228,11 @@ def main(argv=None) -> int:
     p.add_argument("--panels", action="store_true",
                    help="one panel per run (task / agent), its grid points as lines: Fig. 4.9")
     p.add_argument("--early", type=int, default=5, help="report mean success over epochs 1..N")
+    p.add_argument("--metric", default="success",
+                   help="per-member metric to tabulate and draw (UOF: success = high level, "
+                        "low_success = the option on demonstrated chains)")
+    p.add_argument("--memory", action="store_true",
+                   help="print parameter and replay bytes per level (thesis Table 5.3)")
     v = p.add_argument_group("video (MJX tasks)")
     v.add_argument("--video", action="store_true",
                    help="render greedy test episodes of the run's first member into RUN/video.gif")
@@ -196,8 +250,10 @@ def main(argv=None) -> int:
             p.error(f"{r} is not a run directory (no {io.CONFIG})")
     if args.video:
         return video(args)
+    if args.memory:
+        return memory(args)
     args.figure = args.figure or "curves.png"
-    curves = [c for r in args.runs for c in curves_of(Path(r))]
+    curves = [c for r in args.runs for c in curves_of(Path(r), args.metric)]
     if not curves:
         p.error("the runs have no finished epoch yet")
     print(table(curves, args.early))
@@ -206,7 +262,7 @@ def main(argv=None) -> int:
         panels = [(f"{Path(r).name}: {cs[0]['task']} / {cs[0]['agent']}",
                    [dict(c, label=c["label"][len(Path(r).name):].strip() or c["variant"])
                     for c in cs])
-                  for r in args.runs if (cs := curves_of(Path(r)))]
+                  for r in args.runs if (cs := curves_of(Path(r), args.metric))]
     io.plot_curves(curves, Path(args.figure), args.title, panels)
     print(f"figure: {args.figure}")
     if args.subgoal_figure:

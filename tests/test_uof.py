@@ -160,3 +160,23 @@ def test_separate_mode_parameters():
     assert (float(p1.train_low), float(p1.train_high)) == (0.0, 1.0)
     with pytest.raises(ValueError, match="valid: parallel, separate"):
         uof.params(mode="joint")
+
+
+def test_eval_memory_of_a_uof_run_counts_its_buffers(tmp_path, capsys):
+    import sys as _sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    _sys.path.insert(0, str(root))
+    import eval as eval_cli
+    from mjxa2 import cli_uof, io
+    args = cli_uof.build_parser().parse_args(["--task", "1", "--seeds", "2", "--buffer", "5000"])
+    io.save_config(tmp_path, cli_uof.validate(args))
+    assert eval_cli.main([str(tmp_path), "--memory"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    low = next(line for line in out if line.startswith("low level"))
+    # low replay: 5000 // 25 slots of obs (26 × 40), achieved goals (26 × 10), actions (25 × 4)
+    # and rows/lengths — at least the float arrays
+    floats = 200 * (26 * 40 + 26 * 10 + 25 * 4) * 4
+    assert float(low.split()[-1]) * 2**20 >= floats * 0.99
+    high = next(line for line in out if line.startswith("high level"))
+    assert abs(float(high.split()[-1]) * 2**20 - 5000 * (2 * 40 + 3 + 4) * 4) < 0.01 * 2**20
