@@ -208,7 +208,7 @@ def main(argv=None) -> int:
         io.append_metrics(out, row)
         tqdm.write(f"epoch {epoch + 1:4d}  high-level success {np.mean(m['success']):.3f}  "
                    f"low-level (demo chain) {np.mean(m['low_success']):.3f}  "
-                   f"subtasks {np.round(np.mean(m['subtask_success'], 0), 2).tolist()}")
+                   f"subtasks {' '.join(f'{x:.2f}' for x in np.mean(m['subtask_success'], 0))}")
         every = config["checkpoint_every"]
         if every and ((epoch + 1) % every == 0 or epoch + 1 == config["epochs"]):
             io.save_checkpoint(out, state)
