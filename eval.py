@@ -194,13 +194,15 @@ def memory(args) -> int:
             from mjxa2.agents import ddpg, giol
             task = uof.option_task(env)
             low = ddpg.make_ddpg(env.obs_size, env.goal_size, env.action_size)
-            high = giol.make_giol(env.obs_size, task.num_options, task.num_options)
+            high = giol.make_giol(env.obs_size, 0 if cli_uof.cfg_sep(cfg) else task.num_options,
+                                  task.num_options)
             ucfg = uof.UOFConfig(**cfg["run"], test_steps=env.config.test_episode_length)
             init, _ = uof.vmapped(task, low, high, ucfg)
             keys = jax.ShapeDtypeStruct((n, 2), jax.numpy.uint32)
             st = one(jax.eval_shape(init, keys, cli_uof.member_params(cfg, 0)))
             entries = {"low level (universal option)": {"params": st.low, "replay": st.low_buffer},
-                       "high level (universal Q)": {"params": st.high, "replay": st.high_buffer}}
+                       ("high level (separated Qs)" if cli_uof.cfg_sep(cfg) else
+                        "high level (universal Q)"): {"params": st.high, "replay": st.high_buffer}}
         else:
             from mjxa2 import loop, sweep
             from mjxa2.agents import make as make_agent

@@ -47,6 +47,8 @@ def build_parser():
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="1", help="1 | 2 | 3 | 4 | pyramid | rotation (or uof_*)")
     p.add_argument("--mode", default="parallel", help="parallel | separate")
+    p.add_argument("--high", default="universal",
+                   help="universal (one goal-conditioned Q) | separated (one Q per outcome, Fig. 5.9)")
     p.add_argument("--demo", type=float, default=0.75, help="demonstration proportion η ∈ [0, 1]")
     p.add_argument("--no-ae", action="store_true", help="plain ε-Gaussian at the low level")
     p.add_argument("--tau-s", type=float, default=0.3, help="success-rate Polyak rate τ_S ∈ (0, 1]")
@@ -94,6 +96,8 @@ def validate(args) -> dict:
         fail(f"unknown task {args.task!r}; valid: 1, 2, 3, 4, pyramid, rotation, rbs1, rbs2")
     if args.mode not in uof.MODES:
         fail(f"unknown mode {args.mode!r}; valid: {', '.join(uof.MODES)}")
+    if args.high not in ("universal", "separated"):
+        fail(f"unknown --high {args.high!r}; valid: universal, separated")
     if not 0 <= args.demo <= 1:
         fail(f"--demo must lie in [0, 1], got {args.demo}")
     if not 0 < args.tau_s <= 1:
@@ -118,14 +122,20 @@ def validate(args) -> dict:
     members = [{"seed": s, "demo": pt.get("demo", args.demo),
                 "ae": bool(pt.get("ae", 0.0 if args.no_ae else 1.0))}
                for pt in points for s in range(args.seeds)]
-    return {"experiment": "uof", "task": task, "mode": args.mode, "epochs": epochs,
+    return {"experiment": "uof", "task": task, "mode": args.mode, "high": args.high,
+            "epochs": epochs,
             "pretrain_epochs": args.pretrain_epochs if args.mode == "separate" else None,
             "tau_s": args.tau_s, "grid": grid, "members": members,
             "run": {"cycles": args.cycles, "episodes": args.episodes,
                     "low_updates": args.updates, "high_updates": args.updates,
                     "batch_size": 128, "buffer_capacity": int(args.buffer), "her_k": 4,
-                    "test_episodes": args.test_episodes},
+                    "test_episodes": args.test_episodes,
+                    "separated": args.high == "separated"},
             "checkpoint_every": args.checkpoint_every}
+
+
+def cfg_sep(config: dict) -> bool:
+    return bool(config["run"].get("separated", False))
 
 
 def member_params(config: dict, phase: int):
@@ -174,7 +184,8 @@ def main(argv=None) -> int:
     task = uof.option_task(env)
     low = ddpg.make_ddpg(env.obs_size, env.goal_size, env.action_size,
                          ddpg.DDPGConfig(tau=0.1, value_clip=(-25.0, 0.0)))
-    high = giol.make_giol(env.obs_size, task.num_options, task.num_options,
+    high = giol.make_giol(env.obs_size, 0 if cfg_sep(config) else task.num_options,
+                          task.num_options,
                           giol.GIOLConfig(value_clip=(-float(env.episode_length), 0.0)))
     cfg = uof.UOFConfig(**config["run"], test_steps=env.config.test_episode_length)
     config["env"] = dataclasses.asdict(env.config)

@@ -57,7 +57,9 @@ class OptionTask(NamedTuple):
     ``option_goals(state) -> (I, G)``: the desired low-level goal of every subtask in the current
     state (its components track the state every step); ``chain(state) -> (K,)``: the subtasks
     of this episode's desired outcome in order (the abstract demonstration); ``high_goal(state)
-    -> (I,)``: the desired high-level goal g_H+ (binary). m_H(s) is derived: subtask i is
+    -> (I,)``: the desired high-level goal g_H+ (binary); ``outcome(state)``: which of the
+    ``num_outcomes`` outcomes the episode asks for (the separated high-level baseline keeps one
+    policy per outcome). m_H(s) is derived: subtask i is
     achieved where ``goal_achieved(m_L(s), option_goals(s)[i])``.
     """
     env: Any
@@ -65,6 +67,8 @@ class OptionTask(NamedTuple):
     option_goals: Callable
     chain: Callable
     high_goal: Callable
+    num_outcomes: int = 1
+    outcome: Callable = lambda s: jnp.int32(0)
 
 
 def chain_task(env) -> OptionTask:
@@ -80,7 +84,8 @@ def stacking_task(env) -> OptionTask:
     is that of the episode's drawn outcome."""
     chains = jnp.asarray(env.chains, jnp.int32)
     return OptionTask(env, env.num_subtasks, env.subtask_goals,
-                      lambda s: chains[s.info["outcome"]], env.high_desired_goal)
+                      lambda s: chains[s.info["outcome"]], env.high_desired_goal,
+                      env.num_outcomes, lambda s: s.info["outcome"])
 
 
 def option_task(env) -> OptionTask:
@@ -120,6 +125,11 @@ class UOFConfig:
     """test episodes per evaluation (each of the two kinds)"""
     test_steps: int = 50
     """steps of a test episode"""
+    separated: bool = False
+    """the separated high-level baseline (thesis Fig. 5.9): one non-goal-conditioned Q per
+    outcome (build ``high`` with goal size 0), each with its own buffer of ``buffer_capacity``
+    transitions (memory grows with the outcomes: thesis Table 5.3) and its own 40 steps per
+    cycle"""
 
 
 @struct.dataclass
@@ -155,7 +165,21 @@ class UOFState:
     epoch: jax.Array
 
 
-def make_rollout(task: OptionTask, low, high, steps: int):
+def high_policy(high, separated: bool):
+    """``act(high_state, obs, g_h, outcome, key, eps)`` of the universal Q, or of the
+    per-outcome Qs (state stacked over outcomes, no goal input) of the separated baseline."""
+    if not separated:
+        return lambda hs, obs, g_h, outcome, key, eps: high.act(hs, obs, g_h, key, eps)
+
+    def act(hs, obs, g_h, outcome, key, eps):
+        n = jax.tree.leaves(hs)[0].shape[0]
+        none = obs[:, :0]
+        every = jax.vmap(lambda h, k: high.act(h, obs, none, k, eps))(hs, jax.random.split(key, n))
+        return every[outcome, jnp.arange(obs.shape[0])]
+    return act
+
+
+def make_rollout(task: OptionTask, low, high, steps: int, separated: bool = False):
     """``rollout(low_state, high_state, key, demo[E], low_explore, high_eps)``: E episodes of
     ``steps`` steps with both levels (Algorithm 2's inner loops). A new subtask is chosen at
     step 0 and whenever the current one's low-level goal is achieved: by the demonstration (the
@@ -166,12 +190,14 @@ def make_rollout(task: OptionTask, low, high, steps: int):
     option_goals, chain, high_goal = (jax.vmap(f) for f in (task.option_goals, task.chain,
                                                            task.high_goal))
     m_high = jax.vmap(lambda ag, g: high_achieved(task, ag, g))
+    high_act = high_policy(high, separated)
+    outcome_of = jax.vmap(task.outcome)
 
     def rollout(low_state, high_state, key, demo, low_explore=None, high_eps=None):
         E = demo.shape[0]
         k_reset, k_steps = jax.random.split(key)
         s0 = reset(jax.random.split(k_reset, E))
-        chains, g_h = chain(s0), high_goal(s0)
+        chains, g_h, outcome = chain(s0), high_goal(s0), outcome_of(s0)
         K, rows = chains.shape[1], jnp.arange(E)
 
         def body(carry, xs):
@@ -180,7 +206,7 @@ def make_rollout(task: OptionTask, low, high, steps: int):
             k_h, k_l = jax.random.split(k)
             obs, ag = state.obs["observation"], state.obs["achieved_goal"]
             goals = option_goals(state)
-            picked = high.act(high_state, obs, g_h, k_h, high_eps)
+            picked = high_act(high_state, obs, g_h, outcome, k_h, high_eps)
             demo_opt = chains[rows, jnp.minimum(ptr, K - 1)]
             option = jnp.where(choose, jnp.where(demo, demo_opt, picked), option)
             g_l = goals[rows, option]
@@ -204,7 +230,7 @@ def make_rollout(task: OptionTask, low, high, steps: int):
         out = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), out)      # (E, T, ...)
         out["obs_all"] = jnp.concatenate([out["obs"], last.obs["observation"][:, None]], 1)
         out["ag_all"] = jnp.concatenate([out["ag"], last.obs["achieved_goal"][:, None]], 1)
-        out["high_goal"], out["high_success"] = g_h, done_h
+        out["high_goal"], out["high_success"], out["outcome"] = g_h, done_h, outcome
         return out
 
     return rollout
@@ -236,19 +262,27 @@ def make_train(task: OptionTask, low, high, cfg: UOFConfig):
     (Algorithm 2); :func:`vmapped` runs members as one program."""
     env, I = task.env, task.num_options
     T, E = env.episode_length, cfg.episodes
-    train_rollout = make_rollout(task, low, high, T)
-    test_rollout = make_rollout(task, low, high, cfg.test_steps)
+    sep, O = cfg.separated, (task.num_outcomes if cfg.separated else 1)
+    train_rollout = make_rollout(task, low, high, T, sep)
+    test_rollout = make_rollout(task, low, high, cfg.test_steps, sep)
     rows_fn = jax.vmap(lambda n, g, l: segment_rows(n, g, l, T))
+    cap = cfg.buffer_capacity                 # transitions per high-level buffer
+    G_H = 0 if sep else I                     # high-level goal input
+    per_outcome = (lambda f: jax.vmap(f)) if sep else (lambda f: f)
 
     def init(key, hp: UOFParams) -> UOFState:
         k_low, k_high, key = jax.random.split(key, 3)
         low_buffer = replay.init(cfg.buffer_capacity, T, env.obs_size, env.goal_size, T,
                                  (env.action_size,), jnp.float32)
-        z = lambda *shape, dtype=jnp.float32: jnp.zeros((cfg.buffer_capacity, *shape), dtype)
-        data = giol.HighTransition(z(env.obs_size), z(I), z(dtype=jnp.int32), z(), z(),
+        lead = (O, cap) if sep else (cap,)
+        z = lambda *shape, dtype=jnp.float32: jnp.zeros((*lead, *shape), dtype)
+        data = giol.HighTransition(z(env.obs_size), z(G_H), z(dtype=jnp.int32), z(), z(),
                                    z(env.obs_size), z())
-        return UOFState(low=low.init(k_low), high=high.init(k_high), low_buffer=low_buffer,
-                        high_buffer=HighBuffer(data, jnp.int32(0), jnp.int32(0)),
+        zero = jnp.zeros(lead[:-1], jnp.int32)
+        high_state = (jax.vmap(high.init)(jax.random.split(k_high, O)) if sep
+                      else high.init(k_high))
+        return UOFState(low=low.init(k_low), high=high_state, low_buffer=low_buffer,
+                        high_buffer=HighBuffer(data, zero, zero),
                         success=jnp.zeros(I), hp=hp, key=key, env_steps=jnp.int32(0),
                         episodes=jnp.int32(0), epoch=jnp.int32(0))
 
@@ -256,13 +290,12 @@ def make_train(task: OptionTask, low, high, cfg: UOFConfig):
         """Write the valid rows of ``tr`` (N, ...) after ``ptr`` (invalid rows are dropped)."""
         n = valid.shape[0]
         pos = jnp.cumsum(valid) - 1
-        idx = jnp.where(valid, (buf.ptr + pos) % cfg.buffer_capacity, cfg.buffer_capacity)
+        idx = jnp.where(valid, (buf.ptr + pos) % cap, cap)
         data = jax.tree.map(lambda d, x: d.at[idx].set(x.astype(d.dtype), mode="drop"),
                             buf.data, tr)
         k = jnp.sum(valid).astype(jnp.int32)
         del n
-        return HighBuffer(data, (buf.ptr + k) % cfg.buffer_capacity,
-                          jnp.minimum(buf.n + k, cfg.buffer_capacity))
+        return HighBuffer(data, (buf.ptr + k) % cap, jnp.minimum(buf.n + k, cap))
 
     def cycle(st: UOFState, _):
         key, k_roll, k_low, k_high = jax.random.split(st.key, 4)
@@ -278,15 +311,21 @@ def make_train(task: OptionTask, low, high, cfg: UOFConfig):
             start, end, goal, n_rows))
         seen = jnp.broadcast_to(~faulted[:, None], out["ag_all"].shape[:2])
         low_state = low.observe(st.low, out["obs_all"], out["ag_all"], seen)
-        g_h = jnp.broadcast_to(out["high_goal"][:, None], (E, T, I))
+        g_h = jnp.broadcast_to(out["high_goal"][:, None], (E, T, I))[..., :G_H]
         flat = lambda x: x.reshape(E * T, *x.shape[2:])
         tr = giol.HighTransition(flat(out["obs"]), flat(g_h), flat(out["option"]),
                                  flat(out["r_h"]), flat(out["achieved"].astype(jnp.float32)),
                                  flat(out["next_obs"]), jnp.ones(E * T))
-        valid = jnp.repeat(~faulted, T)
-        high_buffer = insert_high(st.high_buffer, tr, valid)
-        high_state = high.observe(st.high, out["obs_all"][:, :T], g_h,
-                                  jnp.broadcast_to(~faulted[:, None], (E, T)))
+        ok = jnp.broadcast_to(~faulted[:, None], (E, T))
+        if sep:   # each outcome's transitions go to its own buffer and normaliser
+            mine = ok[None] & (out["outcome"][None, :, None] == jnp.arange(O)[:, None, None])
+            high_buffer = jax.vmap(insert_high, (0, None, 0))(
+                st.high_buffer, tr, mine.reshape(O, E * T))
+            high_state = jax.vmap(high.observe, (0, None, None, 0))(
+                st.high, out["obs_all"][:, :T], g_h, mine)
+        else:
+            high_buffer = insert_high(st.high_buffer, tr, ok.reshape(-1))
+            high_state = high.observe(st.high, out["obs_all"][:, :T], g_h, ok)
 
         def low_step(s, k):
             k1, k2 = jax.random.split(k)
@@ -295,18 +334,19 @@ def make_train(task: OptionTask, low, high, cfg: UOFConfig):
             s, m = low.update(s, batch, k2)
             return s, m["loss"]
 
-        def high_step(s, k):
-            idx = jax.random.randint(k, (cfg.batch_size,), 0, jnp.maximum(high_buffer.n, 1))
-            s, m = high.update(s, jax.tree.map(lambda d: d[idx], high_buffer.data))
-            return s, m["loss"]
+        def high_steps(s, buf, key):
+            def one(s, k):
+                idx = jax.random.randint(k, (cfg.batch_size,), 0, jnp.maximum(buf.n, 1))
+                s, m = high.update(s, jax.tree.map(lambda d: d[idx], buf.data))
+                return s, m["loss"]
+            s_new, loss = jax.lax.scan(one, s, jax.random.split(key, cfg.high_updates))
+            return _where_tree((st.hp.train_high > 0.5) & (buf.n > 0), s_new, s), loss
 
         low_new, low_loss = jax.lax.scan(low_step, low_state, jax.random.split(k_low, cfg.low_updates))
-        high_new, high_loss = jax.lax.scan(high_step, high_state,
-                                           jax.random.split(k_high, cfg.high_updates))
+        k_high = jax.random.split(k_high, O) if sep else k_high
+        high_state, high_loss = per_outcome(high_steps)(high_state, high_buffer, k_high)
         low_state = _where_tree((st.hp.train_low > 0.5) & (low_buffer.cum_rows[-1] > 0),
                                 low_new, low_state)
-        high_state = _where_tree((st.hp.train_high > 0.5) & (high_buffer.n > 0),
-                                 high_new, high_state)
         st = st.replace(low=low_state, high=high_state, low_buffer=low_buffer,
                         high_buffer=high_buffer, key=key,
                         env_steps=st.env_steps + jnp.sum(length),

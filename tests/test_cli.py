@@ -64,6 +64,7 @@ def test_bad_input(capsys, argv, match):
     (["uof", "--mode", "separate", "--epochs", "10"], "must exceed --pretrain-epochs"),
     (["uof", "--resume"], "--resume needs --out"),
     (["uof", "--seeds", "0"], "--seeds must be >= 1"),
+    (["uof", "--high", "flat"], "valid: universal, separated"),
 ])
 def test_uof_bad_input(capsys, argv, match):
     fails(capsys, argv, match)

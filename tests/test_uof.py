@@ -180,3 +180,43 @@ def test_eval_memory_of_a_uof_run_counts_its_buffers(tmp_path, capsys):
     assert float(low.split()[-1]) * 2**20 >= floats * 0.99
     high = next(line for line in out if line.startswith("high level"))
     assert abs(float(high.split()[-1]) * 2**20 - 5000 * (2 * 40 + 3 + 4) * 4) < 0.01 * 2**20
+
+
+class PointTwoOutcomes(PointChain):
+    """PointChain with two outcomes drawn per episode: end at B (chain A → B) or end at A
+    (chain B → A); the desired high-level goal is "at B" = (0, 1) or "at A" = (1, 0)."""
+
+    def reset(self, rng):
+        k1, k2 = jax.random.split(rng)
+        st = super().reset(k1)
+        o = jax.random.randint(k2, (), 0, 2)
+        st.info["outcome"] = o
+        return st
+
+
+def _two_outcome_task(env):
+    chains = jnp.array([[0, 1], [1, 0]], jnp.int32)
+    return uof.OptionTask(env, 2, env.subgoals, lambda s: chains[s.info["outcome"]],
+                          lambda s: jax.nn.one_hot(1 - s.info["outcome"], 2), 2,
+                          lambda s: s.info["outcome"])
+
+
+def test_separated_high_level_policies_keep_one_buffer_per_outcome_and_learn():
+    env = PointTwoOutcomes()
+    task = _two_outcome_task(env)
+    low = ddpg.make_ddpg(env.obs_size, env.goal_size, env.action_size,
+                         ddpg.DDPGConfig(hidden=(32, 32)))
+    high = giol.make_giol(env.obs_size, 0, 2, giol.GIOLConfig(hidden=(32, 32),
+                                                              epsilon_episodes=400.0))
+    cfg = uof.UOFConfig(cycles=10, episodes=8, low_updates=20, high_updates=20, batch_size=64,
+                        buffer_capacity=6000, test_episodes=16, test_steps=12, separated=True)
+    init, epoch = uof.vmapped(task, low, high, cfg)
+    st = init(jax.random.split(jax.random.PRNGKey(0), 1),
+              jax.tree.map(lambda x: x[None], uof.params(eta=0.5)))
+    assert st.high_buffer.data.obs.shape == (1, 2, 6000, env.obs_size)   # member, outcome
+    assert st.high_buffer.data.goal.shape[-1] == 0                      # no goal input
+    for _ in range(6):
+        st, m = epoch(st)
+    n = np.asarray(st.high_buffer.n[0])
+    assert n.sum() == 6 * 10 * 8 * 12 and (n > 0.3 * n.sum()).all()      # every step, once
+    assert float(m["success"][0]) > 0.5, m["success"]
