@@ -189,7 +189,21 @@ def memory(args) -> int:
                                              for f in dataclasses.fields(env_cfg)})
         n = len(cfg["members"])
         one = lambda tree: jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), tree)
-        if cfg.get("experiment") == "uof":
+        if cfg.get("experiment") == "hac":
+            from mjxa2 import cli_uof, hac, uof
+            from mjxa2.agents import ddpg
+            task = uof.option_task(env)
+            low = ddpg.make_ddpg(env.obs_size, env.goal_size, env.action_size)
+            high = ddpg.make_ddpg(env.obs_size, env.goal_size, env.goal_size)
+            run_cfg = {k: v for k, v in cfg["run"].items() if k != "separated"}
+            hcfg = hac.HACConfig(horizon=cfg["horizon"], **run_cfg,
+                                 test_steps=env.config.test_episode_length)
+            init, _ = hac.vmapped(task, low, high, hcfg)
+            keys = jax.ShapeDtypeStruct((n, 2), jax.numpy.uint32)
+            st = one(jax.eval_shape(init, keys, cli_uof.member_params(cfg, 0)))
+            entries = {"low level (DDPG)": {"params": st.low, "replay": st.low_buffer},
+                       "high level (DDPG, subgoals)": {"params": st.high, "replay": st.high_buffer}}
+        elif cfg.get("experiment") == "uof":
             from mjxa2 import cli_uof, uof
             from mjxa2.agents import ddpg, giol
             task = uof.option_task(env)

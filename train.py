@@ -1,5 +1,5 @@
 """Train: ``python train.py [a2] [options]`` or ``python train.py uof [options]`` (UOF, see
-``python train.py uof --help``).
+``python train.py uof --help``) or ``python train.py hac [options]`` (the HAC baseline).
 
 With no arguments: A2 (``adae``) DQN on GridDoorKey-15 with 3 seeds in one vmapped program, on
 the thesis schedule shortened from 30 to 20 epochs (about 5 minutes on a 2-core CPU).
@@ -16,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-EXPERIMENTS = ("a2", "uof")
+EXPERIMENTS = ("a2", "uof", "hac")
 DEFAULT_TASK, DEFAULT_EPOCHS = "grid_door_key_15", 20
 
 
@@ -168,9 +168,9 @@ def resolve_out(args, config: dict) -> Path:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    if argv[:1] == ["uof"]:
+    if argv[:1] in (["uof"], ["hac"]):
         from mjxa2 import cli_uof
-        return cli_uof.main(argv[1:])
+        return cli_uof.main(argv[1:], argv[0])
     args = build_parser().parse_args(argv)
     config = validate(args)
     out = resolve_out(args, config)

@@ -1,4 +1,6 @@
-"""``python train.py uof [options]``: UOF on the stacking suite (thesis ch. 5, Algorithm 2).
+"""``python train.py uof [options]``: UOF on the stacking suite (thesis ch. 5, Algorithm 2);
+``python train.py hac [options]``: the HAC baseline on the same tasks (Fig. 5.8; two DDPG
+levels, the high one proposing continuous subgoals every ``--horizon`` steps).
 
 Seeds × a grid of demonstration proportions η (``--grid demo=0,0.25,...``) and AE on/off
 (``--grid ae=1,0``) run as one vmapped program. ``--mode separate`` pre-trains the universal
@@ -38,12 +40,12 @@ class _Parser(argparse.ArgumentParser):
 
 
 def fail(message: str):
-    sys.stderr.write(f"train.py uof: error: {message}\n")
+    sys.stderr.write(f"train.py: error: {message}\n")
     sys.exit(2)
 
 
-def build_parser():
-    p = _Parser(prog="train.py uof", description=__doc__,
+def build_parser(experiment: str = "uof"):
+    p = _Parser(prog=f"train.py {experiment}", description=__doc__,
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="1", help="1 | 2 | 3 | 4 | pyramid | rotation (or uof_*)")
     p.add_argument("--mode", default="parallel", help="parallel | separate")
@@ -67,6 +69,8 @@ def build_parser():
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--checkpoint-every", type=int, default=1, help="epochs between checkpoints")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    if experiment == "hac":
+        p.add_argument("--horizon", type=int, default=10, help="H: low-level steps per subgoal")
     return p
 
 
@@ -88,7 +92,7 @@ def _grid(specs):
     return grid
 
 
-def validate(args) -> dict:
+def validate(args, experiment: str = "uof") -> dict:
     from mjxa2 import uof
     task = args.task if args.task.startswith("uof_") else f"uof_task{args.task}" \
         if args.task.isdigit() else f"uof_{args.task}"
@@ -114,6 +118,13 @@ def validate(args) -> dict:
     if args.buffer < 1:
         fail(f"--buffer must be >= 1, got {args.buffer:g}")
     grid = _grid(args.grid)
+    if experiment == "hac":
+        if args.mode != "parallel" or args.high != "universal":
+            fail("hac trains both of its levels together: no --mode separate / --high separated")
+        if "ae" in grid or args.no_ae:
+            fail("hac has no adaptive exploration to switch (constant ε-Gaussian); drop ae")
+        if args.horizon < 1:
+            fail(f"--horizon must be >= 1, got {args.horizon}")
     epochs = args.epochs or THESIS_EPOCHS.get(task, 301)
     if args.mode == "separate" and epochs <= args.pretrain_epochs:
         fail(f"--mode separate: --epochs ({epochs}) must exceed --pretrain-epochs "
@@ -122,8 +133,9 @@ def validate(args) -> dict:
     members = [{"seed": s, "demo": pt.get("demo", args.demo),
                 "ae": bool(pt.get("ae", 0.0 if args.no_ae else 1.0))}
                for pt in points for s in range(args.seeds)]
-    return {"experiment": "uof", "task": task, "mode": args.mode, "high": args.high,
-            "epochs": epochs,
+    extra = {"horizon": args.horizon} if experiment == "hac" else {}
+    return {"experiment": experiment, "task": task, "mode": args.mode, "high": args.high,
+            **extra, "epochs": epochs,
             "pretrain_epochs": args.pretrain_epochs if args.mode == "separate" else None,
             "tau_s": args.tau_s, "grid": grid, "members": members,
             "run": {"cycles": args.cycles, "episodes": args.episodes,
@@ -148,14 +160,14 @@ def member_params(config: dict, phase: int):
     return jax.tree.map(lambda *x: jnp.stack(x), *hps)
 
 
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    config = validate(args)
+def main(argv=None, experiment: str = "uof") -> int:
+    args = build_parser(experiment).parse_args(argv)
+    config = validate(args, experiment)
     from mjxa2 import io
     if args.out is None:
         if args.resume:
             fail("--resume needs --out RUN_DIR")
-        out = Path("runs") / f"uof-{config['task']}-{config['mode']}-{time.strftime('%Y%m%d-%H%M%S')}"
+        out = Path("runs") / f"{experiment}-{config['task']}-{config['mode']}-{time.strftime('%Y%m%d-%H%M%S')}"
     else:
         out = Path(args.out)
         if args.resume:
@@ -184,18 +196,28 @@ def main(argv=None) -> int:
     task = uof.option_task(env)
     low = ddpg.make_ddpg(env.obs_size, env.goal_size, env.action_size,
                          ddpg.DDPGConfig(tau=0.1, value_clip=(-25.0, 0.0)))
-    high = giol.make_giol(env.obs_size, 0 if cfg_sep(config) else task.num_options,
-                          task.num_options,
-                          giol.GIOLConfig(value_clip=(-float(env.episode_length), 0.0)))
-    cfg = uof.UOFConfig(**config["run"], test_steps=env.config.test_episode_length)
+    if experiment == "hac":
+        from mjxa2 import hac
+        H = config["horizon"]
+        high = ddpg.make_ddpg(env.obs_size, env.goal_size, env.goal_size,
+                              ddpg.DDPGConfig(tau=0.1, value_clip=(-float(-(-env.episode_length // H)), 0.0)))
+        run = {k: v for k, v in config["run"].items() if k != "separated"}
+        cfg = hac.HACConfig(horizon=H, **run, test_steps=env.config.test_episode_length)
+        vmapped = hac.vmapped
+    else:
+        high = giol.make_giol(env.obs_size, 0 if cfg_sep(config) else task.num_options,
+                              task.num_options,
+                              giol.GIOLConfig(value_clip=(-float(env.episode_length), 0.0)))
+        cfg = uof.UOFConfig(**config["run"], test_steps=env.config.test_episode_length)
+        vmapped = uof.vmapped
     config["env"] = dataclasses.asdict(env.config)
     config["versions"] = {"jax": jax.__version__, "device": str(jax.devices()[0].device_kind)}
     n = len(config["members"])
-    print(f"mjxa2 uof: {config['task']} ({task.num_options} subtasks), {config['mode']}, "
+    print(f"mjxa2 {experiment}: {config['task']} ({task.num_options} subtasks), {config['mode']}, "
           f"{n} member(s), {config['epochs']} epochs → {out}")
     print("config:", {k: v for k, v in config.items() if k != "members"})
 
-    init, train_epoch = uof.vmapped(task, low, high, cfg)
+    init, train_epoch = vmapped(task, low, high, cfg)
     keys = jax.vmap(jax.random.PRNGKey)(np.array([m["seed"] for m in config["members"]]))
     state = init(keys, member_params(config, 0))
     start = 0
@@ -217,9 +239,11 @@ def main(argv=None) -> int:
         row = {"epoch": epoch + 1, "env_steps": int(np.mean(m["env_steps"])),
                "wall_s": round(time.time() - t0, 2), **{k: v for k, v in m.items() if k != "env_steps"}}
         io.append_metrics(out, row)
-        tqdm.write(f"epoch {epoch + 1:4d}  high-level success {np.mean(m['success']):.3f}  "
-                   f"low-level (demo chain) {np.mean(m['low_success']):.3f}  "
-                   f"subtasks {' '.join(f'{x:.2f}' for x in np.mean(m['subtask_success'], 0))}")
+        line = (f"epoch {epoch + 1:4d}  high-level success {np.mean(m['success']):.3f}  "
+                f"low-level (demo chain) {np.mean(m['low_success']):.3f}")
+        if "subtask_success" in m:
+            line += f"  subtasks {' '.join(f'{x:.2f}' for x in np.mean(m['subtask_success'], 0))}"
+        tqdm.write(line)
         every = config["checkpoint_every"]
         if every and ((epoch + 1) % every == 0 or epoch + 1 == config["epochs"]):
             io.save_checkpoint(out, state)

@@ -11,13 +11,15 @@ while the level below is still changing:
   the proposed subgoal, a transition with the *proposed* action, reward −H and no bootstrap is
   added, so that unreachable subgoals look bad.
 
-Values are clipped to [−H, 0] (Levy et al.). As in the thesis, demonstrated episodes propose
-the correct next subgoal (abstract demonstrations), for a fair comparison with UOF.
+H is the number of actions a level gets: the low level has H steps per subgoal, the high level
+⌈T / H⌉ subgoals per episode, so its penalty is −⌈T / H⌉ and its values are clipped to
+[−⌈T / H⌉, 0] (Levy et al.). As in the thesis, demonstrated episodes propose
+the correct next subgoal (abstract demonstrations), for a fair comparison with UOF. Both levels
+are DDPG (twin critics, ε-Gaussian, constant ε = 0.2, σ = 0.05: HAC has no adaptive
+exploration); the low level's HER works within each subgoal segment, as UOF's.
 """
 
 from __future__ import annotations
-
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -25,42 +27,228 @@ import jax.numpy as jnp
 SUBGOAL_TEST_PROB = 0.3   # λ of Levy et al.
 
 
-class HighStep(NamedTuple):
-    """One high-level decision of HAC and its outcome after the low level's attempts."""
-    obs: jax.Array            # s
-    goal: jax.Array           # g_H, the high level's desired goal
-    proposed: jax.Array       # subgoal proposed by the high level
-    achieved: jax.Array       # low-level goal achieved when the attempts ended
-    next_obs: jax.Array       # s'
-    reward: jax.Array         # high-level reward of s' under g_H (0 reached, −1 otherwise)
-    testing: jax.Array        # subgoal-testing decision (low level ran greedily)
-    subgoal_reached: jax.Array
-
-
-class HighTransitions(NamedTuple):
-    obs: jax.Array
-    goal: jax.Array
-    action: jax.Array
-    reward: jax.Array
-    next_obs: jax.Array
-    discount: jax.Array
-    weight: jax.Array         # 0 for a transition that does not exist
-
-
-def transitions(step: HighStep, horizon: int) -> HighTransitions:
-    """The hindsight-action transition and the subgoal-testing penalty of one step, stacked
-    on a new leading axis of 2 (the penalty has weight 0 unless a test failed)."""
-    goal_reached = step.reward >= 0
-    hindsight = HighTransitions(step.obs, step.goal, step.achieved, step.reward, step.next_obs,
-                                1.0 - goal_reached.astype(jnp.float32),
-                                jnp.ones_like(step.reward))
-    failed_test = step.testing & ~step.subgoal_reached
-    penalty = HighTransitions(step.obs, step.goal, step.proposed,
-                              jnp.full_like(step.reward, -float(horizon)), step.next_obs,
-                              jnp.zeros_like(step.reward), failed_test.astype(jnp.float32))
-    return jax.tree.map(lambda a, b: jnp.stack([a, b]), hindsight, penalty)
-
-
 def choose_testing(key: jax.Array, shape=()) -> jax.Array:
     """Whether each high-level step tests its subgoal (probability λ)."""
     return jax.random.uniform(key, shape) < SUBGOAL_TEST_PROB
+
+
+# --------------------------------------------------------------------------------------------
+# The two-level HAC loop on an option task (the thesis's comparison, Fig. 5.8)
+# --------------------------------------------------------------------------------------------
+
+import dataclasses  # noqa: E402
+from typing import Any  # noqa: E402
+
+from flax import struct  # noqa: E402
+
+from mjxa2 import explore, replay, uof  # noqa: E402
+from mjxa2.replay import Transition  # noqa: E402
+
+
+def goal_bounds(env) -> tuple[jax.Array, jax.Array]:
+    """Box of the low-level goal space, where the high level's continuous subgoals live:
+    the workspace for every xyz component, [0, 2·finger_max] for the finger width (stacking
+    tasks: g_L = (tip xyz, width, block xyz...)); ``env.goal_bounds`` overrides."""
+    if hasattr(env, "goal_bounds"):
+        return env.goal_bounds
+    from envs_mjx import scene
+    lo, hi = jnp.array(scene.WORKSPACE_LO), jnp.array(scene.WORKSPACE_HI)
+    m = (env.goal_size - 4) // 3
+    w = 2.0 * env.scene.finger_max
+    return (jnp.concatenate([lo, jnp.zeros(1), jnp.tile(lo, m)]),
+            jnp.concatenate([hi, jnp.full(1, w), jnp.tile(hi, m)]))
+
+
+@dataclasses.dataclass(frozen=True)
+class HACConfig:
+    """HAC schedule (Levy et al. 2019) on the UOF epoch shape."""
+
+    horizon: int = 10
+    """H: low-level steps a subgoal gets"""
+    cycles: int = 50
+    episodes: int = 16
+    low_updates: int = 40
+    high_updates: int = 40
+    batch_size: int = 128
+    buffer_capacity: int = 1_000_000
+    her_k: int = 4
+    test_episodes: int = 30
+    test_steps: int = 50
+
+
+@struct.dataclass
+class HACState:
+    low: Any
+    high: Any
+    low_buffer: replay.Buffer
+    high_buffer: Any        # flat Transition ring (uof.HighBuffer layout)
+    success: jax.Array
+    hp: uof.UOFParams
+    key: jax.Array
+    env_steps: jax.Array
+    epoch: jax.Array
+
+
+def segment_transitions(out: dict, key: jax.Array, env, horizon: int, to_action):
+    """High-level rows of a rollout, per subgoal segment k (start s_k, end e_k): the
+    hindsight action (action = the subgoal achieved at e_k, goal = the final goal), one
+    hindsight goal (the same with a later segment's achieved subgoal as the goal) and, where a
+    tested subgoal was missed, the penalty (proposed action, reward −H, no bootstrap).
+    Returns ``(Transition with 3·E·T rows, valid mask)``."""
+    E, T = out["new"].shape
+    start, end, _, n = jax.vmap(lambda a, g: uof.segment_rows(a, g, jnp.int32(T), T))(
+        out["new"], out["goal"])
+    seg = jnp.arange(T)
+    valid = seg[None] < n[:, None]
+    take = lambda x, i: jnp.take_along_axis(x, i.reshape(*i.shape, *(1,) * (x.ndim - 2)), 1)
+    s, s2 = take(out["obs_all"], start), take(out["obs_all"], end)
+    ach = take(out["ag_all"], end)
+    prop = take(out["prop"], start)
+    test = take(out["testing"], start) & valid
+    hit = take(out["reached"], jnp.maximum(end - 1, 0))
+    j = jnp.minimum(seg[None] + jax.random.randint(key, (E, T), 0, T), n[:, None] - 1)
+    her_goal = take(ach, jnp.maximum(j, 0))
+    final = jnp.broadcast_to(out["final"][:, None], ach.shape)
+    r_f, r_h = env.compute_reward(ach, final), env.compute_reward(ach, her_goal)
+    rows = [Transition(s, to_action(ach), r_f, s2, final, 1.0 - (r_f == 0)),
+            Transition(s, to_action(ach), r_h, s2, her_goal, 1.0 - (r_h == 0)),
+            Transition(s, prop, jnp.full_like(r_f, -float(horizon)), s2, final,
+                       jnp.zeros_like(r_f))]
+    ok = [valid, valid, test & ~hit]
+    cat = lambda *x: jnp.concatenate([a.reshape(E * T, *a.shape[2:]) for a in x])
+    return jax.tree.map(cat, *rows), cat(*ok)
+
+
+def make_train(task: uof.OptionTask, low, high, cfg: HACConfig):
+    """``init(key, hp)`` / ``train_epoch(state)`` of two-level HAC: the high level (DDPG over
+    the low-level goal space, conditioned on the final goal) proposes a subgoal every H steps
+    or when the last one is reached; demonstrated episodes (η) propose the chain's subgoals
+    instead; a proposal is tested (greedy low level) with probability λ. High-level rows per
+    subgoal: hindsight action (achieved subgoal), one hindsight goal (a later segment's
+    achieved subgoal as the goal) and, for a failed test, the −H penalty (module docstring)."""
+    env, I = task.env, task.num_options
+    T, E, H, G = env.episode_length, cfg.episodes, cfg.horizon, env.goal_size
+    lo, hi = goal_bounds(env)
+    to_goal = lambda a: lo + (jnp.clip(a, -1, 1) + 1.0) * 0.5 * (hi - lo)
+    to_action = lambda g: jnp.clip(2.0 * (g - lo) / (hi - lo) - 1.0, -1, 1)
+    reset, step = jax.vmap(env.reset), jax.vmap(env.step)
+    option_goals, chain = jax.vmap(task.option_goals), jax.vmap(task.chain)
+    rows_fn = jax.vmap(lambda n, g, l: uof.segment_rows(n, g, l, T))
+
+    def rollout(st_low, st_high, key, demo, T_, low_ex=None, high_ex=None):
+        k_reset, k_steps = jax.random.split(key)
+        s0 = reset(jax.random.split(k_reset, demo.shape[0]))
+        chains = chain(s0)
+        final = s0.obs["desired_goal"]
+        K, rows = chains.shape[1], jnp.arange(demo.shape[0])
+
+        def body(carry, xs):
+            state, sg, prop, ptr, age, choose, testing, done = carry
+            t, k = xs
+            k_h, k_l, k_t = jax.random.split(k, 3)
+            obs = state.obs["observation"]
+            a_h = high.act(st_high, obs, final, k_h, high_ex)
+            demo_goal = option_goals(state)[rows, chains[rows, jnp.minimum(ptr, K - 1)]]
+            new_prop = jnp.where(demo[:, None], to_action(demo_goal), a_h)
+            prop = jnp.where(choose[:, None], new_prop, prop)
+            sg = jnp.where(choose[:, None], to_goal(prop), sg)
+            testing = jnp.where(choose, choose_testing(k_t, choose.shape) & ~demo, testing)
+            ex = None if low_ex is None else jax.tree.map(
+                lambda x: jnp.where(testing, 0.0, x), low_ex)
+            action = low.act(st_low, obs, sg, k_l, ex)
+            nxt = step(state, action)
+            ag2 = nxt.obs["achieved_goal"]
+            reached = env.goal_achieved(ag2, sg)
+            age = jnp.where(choose, 1, age + 1)
+            ptr = jnp.where(demo & env.goal_achieved(ag2, demo_goal), ptr + 1, ptr)
+            ends = reached | (age >= H)
+            win = env.goal_achieved(ag2, final)
+            out = dict(obs=obs, ag=state.obs["achieved_goal"], action=action, goal=sg,
+                       new=choose, prop=prop, testing=testing, reached=reached, ends=ends,
+                       fault=jax.vmap(env.physics_fault)(nxt))
+            return (nxt, sg, prop, ptr, age, ends, testing, done | win), out
+
+        n = demo.shape[0]
+        init = (s0, jnp.zeros((n, G)), jnp.zeros((n, G)), jnp.zeros(n, jnp.int32),
+                jnp.zeros(n, jnp.int32), jnp.ones(n, bool), jnp.zeros(n, bool), jnp.zeros(n, bool))
+        (last, *_, done), out = jax.lax.scan(body, init, (jnp.arange(T_), jax.random.split(k_steps, T_)))
+        out = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), out)
+        out["obs_all"] = jnp.concatenate([out["obs"], last.obs["observation"][:, None]], 1)
+        out["ag_all"] = jnp.concatenate([out["ag"], last.obs["achieved_goal"][:, None]], 1)
+        out["final"], out["success"] = final, done
+        return out
+
+    def init(key, hp):
+        k1, k2, key = jax.random.split(key, 3)
+        lb = replay.init(cfg.buffer_capacity, T, env.obs_size, G, T, (env.action_size,), jnp.float32)
+        z = lambda *shape: jnp.zeros((cfg.buffer_capacity, *shape))
+        hb = uof.HighBuffer(Transition(z(env.obs_size), z(G), z(), z(env.obs_size), z(G), z()),
+                            jnp.int32(0), jnp.int32(0))
+        return HACState(low.init(k1), high.init(k2), lb, hb, jnp.zeros(I), hp, key,
+                        jnp.int32(0), jnp.int32(0))
+
+    def insert(buf, tr, valid):
+        c = cfg.buffer_capacity
+        idx = jnp.where(valid, (buf.ptr + jnp.cumsum(valid) - 1) % c, c)
+        data = jax.tree.map(lambda d, x: d.at[idx].set(x.astype(d.dtype), mode="drop"), buf.data, tr)
+        k = jnp.sum(valid).astype(jnp.int32)
+        return uof.HighBuffer(data, (buf.ptr + k) % c, jnp.minimum(buf.n + k, c))
+
+    def cycle(st, _):
+        key, k_roll, k_her, k_low, k_high = jax.random.split(st.key, 5)
+        demo = jnp.arange(E) >= E - jnp.round(st.hp.eta * E)
+        low_ex = low.exploration(jnp.zeros(()), st.env_steps, False)
+        high_ex = low.exploration(jnp.zeros(()), st.env_steps, False)
+        out = rollout(st.low, st.high, k_roll, demo, T, low_ex, high_ex)
+        faulted = jnp.any(out["fault"], 1)
+        length = jnp.where(faulted, 0, T).astype(jnp.int32)
+        start, end, goal, n_rows = rows_fn(out["new"], out["goal"], length)
+        lb = replay.insert(st.low_buffer, replay.Episodes(
+            out["obs_all"], out["ag_all"], out["action"], length, jnp.zeros(E, bool),
+            start, end, goal, n_rows))
+        seen = jnp.broadcast_to(~faulted[:, None], out["ag_all"].shape[:2])
+        low_state = low.observe(st.low, out["obs_all"], out["ag_all"], seen)
+        high_state = high.observe(st.high, out["obs_all"], out["ag_all"], seen)
+        tr, ok = segment_transitions(out, k_her, env, -(-T // H), to_action)
+        hb = insert(st.high_buffer, tr, ok & jnp.tile(jnp.repeat(~faulted, T), 3))
+
+        def low_step(s, k):
+            k1, k2 = jax.random.split(k)
+            b = replay.sample(lb, k1, cfg.batch_size, env.compute_reward, "future", cfg.her_k)
+            s, m = low.update(s, b, k2)
+            return s, m["loss"]
+
+        def high_step(s, k):
+            k1, k2 = jax.random.split(k)
+            idx = jax.random.randint(k1, (cfg.batch_size,), 0, jnp.maximum(hb.n, 1))
+            s, m = high.update(s, jax.tree.map(lambda d: d[idx], hb.data), k2)
+            return s, m["loss"]
+
+        l_new, l_loss = jax.lax.scan(low_step, low_state, jax.random.split(k_low, cfg.low_updates))
+        h_new, h_loss = jax.lax.scan(high_step, high_state, jax.random.split(k_high, cfg.high_updates))
+        low_state = uof._where_tree(lb.cum_rows[-1] > 0, l_new, low_state)
+        high_state = uof._where_tree(hb.n > 0, h_new, high_state)
+        st = st.replace(low=low_state, high=high_state, low_buffer=lb, high_buffer=hb, key=key,
+                        env_steps=st.env_steps + jnp.sum(length))
+        return st, {"low_loss": jnp.mean(l_loss), "high_loss": jnp.mean(h_loss),
+                    "train_success": jnp.mean(out["success"] & ~faulted),
+                    "physics_faults": jnp.sum(faulted).astype(jnp.int32)}
+
+    def train_epoch(st):
+        st, m = jax.lax.scan(cycle, st, None, length=cfg.cycles)
+        key, k1, k2 = jax.random.split(st.key, 3)
+        n = cfg.test_episodes
+        demo_out = rollout(st.low, st.high, k1, jnp.ones(n, bool), cfg.test_steps)
+        high_out = rollout(st.low, st.high, k2, jnp.zeros(n, bool), cfg.test_steps)
+        metrics = {k: jnp.sum(v) if k == "physics_faults" else jnp.mean(v) for k, v in m.items()}
+        metrics.update(low_success=jnp.mean(demo_out["success"]),
+                       success=jnp.mean(high_out["success"]), env_steps=st.env_steps)
+        return st.replace(key=key, epoch=st.epoch + 1), metrics
+
+    return init, train_epoch
+
+
+def vmapped(task, low, high, cfg: HACConfig):
+    init, train_epoch = make_train(task, low, high, cfg)
+    return (jax.jit(lambda keys, hp: jax.lax.map(lambda a: init(*a), (keys, hp))),
+            jax.jit(jax.vmap(train_epoch), donate_argnums=0))

@@ -65,6 +65,10 @@ def test_bad_input(capsys, argv, match):
     (["uof", "--resume"], "--resume needs --out"),
     (["uof", "--seeds", "0"], "--seeds must be >= 1"),
     (["uof", "--high", "flat"], "valid: universal, separated"),
+    (["hac", "--mode", "separate", "--epochs", "400"], "hac trains both of its levels"),
+    (["hac", "--grid", "ae=1,0"], "hac has no adaptive exploration"),
+    (["hac", "--horizon", "0"], "--horizon must be >= 1"),
+    (["hac", "--task", "7"], "valid: 1, 2, 3, 4"),
 ])
 def test_uof_bad_input(capsys, argv, match):
     fails(capsys, argv, match)

@@ -1,33 +1,71 @@
-"""HAC's high-level transitions (Levy et al., 2019)."""
+"""HAC baseline (Levy et al., 2019): its high-level rows and the two-level loop."""
+
+import sys
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjxa2 import hac
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_uof import PointChain  # noqa: E402
+
+from mjxa2 import hac, uof  # noqa: E402
+from mjxa2.agents import ddpg  # noqa: E402
 
 
-def _step(testing, reached, reward):
-    return hac.HighStep(obs=jnp.ones((2, 3)), goal=jnp.zeros((2, 4)),
-                        proposed=jnp.full((2, 4), 0.5), achieved=jnp.full((2, 4), 0.1),
-                        next_obs=2 * jnp.ones((2, 3)), reward=jnp.array(reward, jnp.float32),
-                        testing=jnp.array(testing), subgoal_reached=jnp.array(reached))
+def _toy():
+    env = PointChain()
+    env.goal_bounds = (jnp.zeros(2), jnp.ones(2))
+    return env
 
 
-def test_hindsight_action_stores_the_achieved_subgoal():
-    tr = hac.transitions(_step([False, False], [False, True], [-1.0, 0.0]), horizon=10)
-    np.testing.assert_allclose(tr.action[0], 0.1)        # achieved, not proposed
-    np.testing.assert_allclose(tr.reward[0], [-1.0, 0.0])
-    np.testing.assert_allclose(tr.discount[0], [1.0, 0.0])  # reaching g_H ends the bootstrap
-    np.testing.assert_allclose(tr.weight[1], 0.0)         # no test, no penalty
+def test_segment_transitions_hindsight_action_goal_and_penalty():
+    env = _toy()
+    T = 4
+    # one episode, segments [0, 2) and [2, 4); the point walks 0.0, 0.1, 0.2, 0.3, 0.4 in x
+    xs = jnp.array([0.0, 0.1, 0.2, 0.3, 0.4])
+    ag = jnp.stack([xs, jnp.zeros(5)], -1)[None]
+    out = {"new": jnp.array([[True, False, True, False]]), "goal": jnp.zeros((1, T, 2)),
+           "obs_all": jnp.concatenate([ag, jnp.zeros((1, 5, 4))], -1), "ag_all": ag,
+           "prop": jnp.full((1, T, 2), 0.5), "testing": jnp.array([[True, True, False, False]]),
+           "reached": jnp.zeros((1, T), bool), "final": jnp.array([[0.4, 0.0]])}
+    tr, ok = hac.segment_transitions(out, jax.random.PRNGKey(0), env, horizon=6,
+                                     to_action=lambda g: g)
+    ok = np.asarray(ok).reshape(3, T)
+    assert ok[0].tolist() == [True, True, False, False]          # two segments
+    a = np.asarray(tr.action).reshape(3, T, 2)
+    np.testing.assert_allclose(a[0, :2, 0], [0.2, 0.4])          # achieved, not proposed
+    r = np.asarray(tr.reward).reshape(3, T)
+    np.testing.assert_allclose(r[0, :2], [-1.0, 0.0])            # the 2nd reaches the goal
+    np.testing.assert_allclose(np.asarray(tr.discount).reshape(3, T)[0, :2], [1.0, 0.0])
+    # hindsight goal: a later (or the same) segment's achieved subgoal, reward recomputed
+    g = np.asarray(tr.goal).reshape(3, T, 2)
+    assert g[1, 0, 0] in (0.2, 0.4) and g[1, 1, 0] == 0.4 and r[1, 1] == 0.0
+    # penalty only for the tested, missed first segment: proposed action, −H, no bootstrap
+    assert ok[2].tolist() == [True, False, False, False]
+    np.testing.assert_allclose(a[2, 0], 0.5)
+    assert r[2, 0] == -6.0 and float(np.asarray(tr.discount).reshape(3, T)[2, 0]) == 0.0
 
 
-def test_a_failed_subgoal_test_is_penalised_with_the_proposed_action():
-    tr = hac.transitions(_step([True, True], [False, True], [-1.0, -1.0]), horizon=10)
-    np.testing.assert_allclose(tr.weight[1], [1.0, 0.0])  # only the missed subgoal
-    np.testing.assert_allclose(tr.action[1], 0.5)
-    np.testing.assert_allclose(tr.reward[1], -10.0)
-    np.testing.assert_allclose(tr.discount[1], 0.0)
+def test_hac_trains_both_levels_on_the_toy_task():
+    env = _toy()
+    task = uof.chain_task(env)
+    low = ddpg.make_ddpg(env.obs_size, env.goal_size, env.action_size,
+                         ddpg.DDPGConfig(hidden=(32, 32)))
+    high = ddpg.make_ddpg(env.obs_size, env.goal_size, env.goal_size,
+                          ddpg.DDPGConfig(hidden=(32, 32), value_clip=(-12.0, 0.0)))
+    cfg = hac.HACConfig(horizon=6, cycles=10, episodes=8, low_updates=20, high_updates=20,
+                        batch_size=64, buffer_capacity=4000, test_episodes=16, test_steps=12)
+    init, epoch = hac.vmapped(task, low, high, cfg)
+    st = init(jax.random.split(jax.random.PRNGKey(0), 1),
+              jax.tree.map(lambda x: x[None], uof.params(eta=0.5)))
+    first = None
+    for _ in range(5):
+        st, m = epoch(st)
+        first = float(m["success"][0]) if first is None else first
+    assert np.isfinite(float(m["high_loss"][0])) and int(st.high_buffer.n[0]) > 0
+    assert float(m["success"][0]) > max(0.5, first + 0.3), (first, m["success"])
 
 
 def test_testing_probability():
