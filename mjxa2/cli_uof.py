@@ -5,7 +5,8 @@ levels, the high one proposing continuous subgoals every ``--horizon`` steps).
 Seeds × a grid of demonstration proportions η (``--grid demo=0,0.25,...``) and AE on/off
 (``--grid ae=1,0``) run as one vmapped program. ``--mode separate`` pre-trains the universal
 option alone on demonstrations for ``--pretrain-epochs`` (thesis: 300), then trains the high
-level on the frozen option; ``parallel`` trains both from scratch. Writes ``config.json``,
+level on the frozen option (``--epochs`` ≤ ``--pretrain-epochs`` runs the pre-training only, and
+``--resume`` with more epochs carries on); ``parallel`` trains both from scratch. Writes ``config.json``,
 ``metrics.jsonl`` and a checkpoint into ``--out``; ``--resume`` continues. Bad input exits with
 code 2 and one line, before any compilation.
 
@@ -126,9 +127,6 @@ def validate(args, experiment: str = "uof") -> dict:
         if args.horizon < 1:
             fail(f"--horizon must be >= 1, got {args.horizon}")
     epochs = args.epochs or THESIS_EPOCHS.get(task, 301)
-    if args.mode == "separate" and epochs <= args.pretrain_epochs:
-        fail(f"--mode separate: --epochs ({epochs}) must exceed --pretrain-epochs "
-             f"({args.pretrain_epochs})")
     points = [dict(zip(grid, v)) for v in itertools.product(*grid.values())] or [{}]
     members = [{"seed": s, "demo": pt.get("demo", args.demo),
                 "ae": bool(pt.get("ae", 0.0 if args.no_ae else 1.0))}

@@ -61,7 +61,7 @@ def test_bad_input(capsys, argv, match):
     (["uof", "--grid", "demo=0,2"], "--grid demo values must lie in [0, 1]"),
     (["uof", "--grid", "eta=0.5"], "NAME in demo, ae"),
     (["uof", "--grid", "ae=0.5"], "must be 0 or 1"),
-    (["uof", "--mode", "separate", "--epochs", "10"], "must exceed --pretrain-epochs"),
+    (["uof", "--pretrain-epochs", "0"], "--pretrain-epochs must be >= 1"),
     (["uof", "--resume"], "--resume needs --out"),
     (["uof", "--seeds", "0"], "--seeds must be >= 1"),
     (["uof", "--high", "flat"], "valid: universal, separated"),

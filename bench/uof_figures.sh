@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# Thesis ch. 5 figures on one GPU: each experiment one program (seeds × grid), the programs side
+# by side; re-running continues every run from its checkpoint up to EPOCHS (capped at the
+# task's thesis epochs), so long schedules run as back-to-back ≤ 10-minute calls:
+#   EPOCHS=20 bash bench/uof_figures.sh runs/uof      # first call; EPOCHS=40 … next call
+# Experiments (RUNS to pick some): fig5_4 (task 2, η ∈ {0, .25, .5, .75, 1}), fig5_5 (task 2, AE
+# vs plain ε-Gaussian), fig5_7 (task 2, separate training), fig5_8_uof1/hac1/uof2/hac2
+# (UOF vs HAC, tasks 1, 2), fig5_9_sep2/3/4 (separated high-level Qs, tasks 2–4; the universal
+# runs are fig5_4's η = 0.75 points and uni3/uni4).
+# Then e.g.: python eval.py runs/uof/fig5_4 --figure fig5_4.png
+#            python eval.py runs/uof/fig5_8_* --panels --metric low_success --figure fig5_8_low.png
+set -euo pipefail
+OUT_DIR=${1:-runs/uof}
+EPOCHS=${EPOCHS:-100}
+SEEDS=${SEEDS:-3}
+EXTRA=${EXTRA:-}
+declare -A CMD=(
+  [fig5_4]="uof --task 2 --grid demo=0,0.25,0.5,0.75,1"
+  [fig5_5]="uof --task 2 --grid ae=1,0"
+  [fig5_7]="uof --task 2 --mode separate --pretrain-epochs 300"
+  [fig5_8_uof1]="uof --task 1" [fig5_8_hac1]="hac --task 1"
+  [fig5_8_uof2]="uof --task 2" [fig5_8_hac2]="hac --task 2"
+  [fig5_9_sep2]="uof --task 2 --high separated" [fig5_9_sep3]="uof --task 3 --high separated"
+  [fig5_9_uni3]="uof --task 3" [fig5_9_sep4]="uof --task 4 --high separated" [fig5_9_uni4]="uof --task 4"
+)
+declare -A THESIS=([1]=301 [2]=801 [3]=1001 [4]=1501)
+RUNS=${RUNS:-"${!CMD[*]}"}
+mkdir -p "$OUT_DIR"
+n=$(wc -w <<< "$RUNS")
+export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-$(python -c "print(round(0.9 / $n, 3))")}
+for name in $RUNS; do
+  cmd=${CMD[$name]}
+  task=$(sed -E 's/.*--task ([0-9]+).*/\1/' <<< "$cmd")
+  epochs=$(( EPOCHS < THESIS[$task] ? EPOCHS : THESIS[$task] ))
+  run="$OUT_DIR/$name"
+  resume=()
+  if [[ -f "$run/checkpoint.msgpack" ]]; then resume=(--resume)
+  elif [[ -d "$run" ]]; then rm -rf "$run"; fi
+  # shellcheck disable=SC2086
+  python train.py $cmd --seeds "$SEEDS" --epochs "$epochs" --checkpoint-every 1 --quiet \
+    --out "$run" "${resume[@]}" $EXTRA >> "$OUT_DIR/$name.log" 2>&1 &
+done
+fail=0
+for job in $(jobs -p); do wait "$job" || fail=1; done
+exit $fail
