@@ -187,13 +187,6 @@ def make_train(task: uof.OptionTask, low, high, cfg: HACConfig):
         return HACState(low.init(k1), high.init(k2), lb, hb, jnp.zeros(I), hp, key,
                         jnp.int32(0), jnp.int32(0))
 
-    def insert(buf, tr, valid):
-        c = cfg.buffer_capacity
-        idx = jnp.where(valid, (buf.ptr + jnp.cumsum(valid) - 1) % c, c)
-        data = jax.tree.map(lambda d, x: d.at[idx].set(x.astype(d.dtype), mode="drop"), buf.data, tr)
-        k = jnp.sum(valid).astype(jnp.int32)
-        return uof.HighBuffer(data, (buf.ptr + k) % c, jnp.minimum(buf.n + k, c))
-
     def cycle(st, _):
         key, k_roll, k_her, k_low, k_high = jax.random.split(st.key, 5)
         demo = jnp.arange(E) >= E - jnp.round(st.hp.eta * E)
@@ -210,7 +203,8 @@ def make_train(task: uof.OptionTask, low, high, cfg: HACConfig):
         low_state = low.observe(st.low, out["obs_all"], out["ag_all"], seen)
         high_state = high.observe(st.high, out["obs_all"], out["ag_all"], seen)
         tr, ok = segment_transitions(out, k_her, env, -(-T // H), to_action)
-        hb = insert(st.high_buffer, tr, ok & jnp.tile(jnp.repeat(~faulted, T), 3))
+        hb = uof.insert_flat(st.high_buffer, tr, ok & jnp.tile(jnp.repeat(~faulted, T), 3),
+                             cfg.buffer_capacity)
 
         def low_step(s, k):
             k1, k2 = jax.random.split(k)

@@ -253,6 +253,15 @@ def actions_per_subtask(out, valid) -> jax.Array:
     return jnp.where(n > 0, jnp.sum(live) / jnp.maximum(n, 1), jnp.nan)
 
 
+def insert_flat(buf: HighBuffer, tr, valid: jax.Array, capacity: int) -> HighBuffer:
+    """Write the rows of ``tr`` (N, ...) where ``valid`` after ``buf.ptr`` in a flat ring of
+    ``capacity`` transitions; invalid rows are dropped."""
+    idx = jnp.where(valid, (buf.ptr + jnp.cumsum(valid) - 1) % capacity, capacity)
+    data = jax.tree.map(lambda d, x: d.at[idx].set(x.astype(d.dtype), mode="drop"), buf.data, tr)
+    k = jnp.sum(valid).astype(jnp.int32)
+    return HighBuffer(data, (buf.ptr + k) % capacity, jnp.minimum(buf.n + k, capacity))
+
+
 def _where_tree(mask, new, old):
     return jax.tree.map(lambda n, o: jnp.where(mask, n, o), new, old)
 
@@ -286,16 +295,7 @@ def make_train(task: OptionTask, low, high, cfg: UOFConfig):
                         success=jnp.zeros(I), hp=hp, key=key, env_steps=jnp.int32(0),
                         episodes=jnp.int32(0), epoch=jnp.int32(0))
 
-    def insert_high(buf: HighBuffer, tr: giol.HighTransition, valid):
-        """Write the valid rows of ``tr`` (N, ...) after ``ptr`` (invalid rows are dropped)."""
-        n = valid.shape[0]
-        pos = jnp.cumsum(valid) - 1
-        idx = jnp.where(valid, (buf.ptr + pos) % cap, cap)
-        data = jax.tree.map(lambda d, x: d.at[idx].set(x.astype(d.dtype), mode="drop"),
-                            buf.data, tr)
-        k = jnp.sum(valid).astype(jnp.int32)
-        del n
-        return HighBuffer(data, (buf.ptr + k) % cap, jnp.minimum(buf.n + k, cap))
+    insert_high = lambda buf, tr, valid: insert_flat(buf, tr, valid, cap)
 
     def cycle(st: UOFState, _):
         key, k_roll, k_low, k_high = jax.random.split(st.key, 4)
