@@ -1,0 +1,69 @@
+"""Do cheaper solver settings still solve the tasks? The scripted controllers under
+``SceneConfig(iterations, ls_iterations)`` variants: solved episodes out of N, and the CPU time
+of one 50-step batch (a hint of the physics cost; GPU latency is measured by mjx_latency.py).
+
+    python bench/solver_settings.py [--tasks block_stack,chest_push,chest_pick_and_place]
+                                    [--settings 4/8,2/4,1/4] [--envs 64] [--out bench/results]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+import envs_mjx  # noqa: E402
+from envs_mjx import scene  # noqa: E402
+
+
+def solved(env, n, seed=0):
+    def run(key):
+        s = jax.vmap(env.reset)(jax.random.split(key, n))
+
+        def body(s, _):
+            nxt = jax.vmap(env.step)(s, jax.vmap(env.scripted_action)(s))
+            hit = env.goal_achieved(nxt.obs["achieved_goal"], jax.vmap(env.final_goal)(nxt))
+            return nxt, (hit, jax.vmap(env.physics_fault)(nxt))
+        return jax.lax.scan(body, s, None, length=env.episode_length)[1]
+    f = jax.jit(run)
+    jax.block_until_ready(f(jax.random.PRNGKey(seed + 1)))
+    t = time.perf_counter()
+    hit, fault = jax.block_until_ready(f(jax.random.PRNGKey(seed)))
+    wall = time.perf_counter() - t
+    return int(np.asarray(hit).any(0).sum()), int(np.asarray(fault).any(0).sum()), wall
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--tasks", default="block_stack,chest_push,chest_pick_and_place")
+    p.add_argument("--settings", default="4/8,2/4,1/4", help="iterations/ls_iterations list")
+    p.add_argument("--envs", type=int, default=64)
+    p.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
+    a = p.parse_args(argv)
+    recs = []
+    card = jax.devices()[0].device_kind.replace(" ", "_") if jax.default_backend() == "gpu" else "cpu"
+    path = Path(a.out) / f"solver_settings_{card}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    for task in a.tasks.split(","):
+        for setting in a.settings.split(","):
+            it, ls = (int(x) for x in setting.split("/"))
+            env = envs_mjx.make(task, scene=scene.SceneConfig(iterations=it, ls_iterations=ls))
+            ok, faults, wall = solved(env, a.envs)
+            r = {"task": task, "iterations": it, "ls_iterations": ls, "envs": a.envs,
+                 "solved": ok, "physics_faults": faults, "batch_wall_s": round(wall, 3),
+                 "device": jax.devices()[0].device_kind}
+            recs.append(r)
+            print(json.dumps(r), flush=True)
+            path.write_text(json.dumps(recs, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
