@@ -14,7 +14,8 @@ SEEDS=${SEEDS:-5}
 CKPT=${CKPT:-1}
 EXTRA=${EXTRA:-}      # more train.py options, e.g. a tiny schedule for a smoke test
 PAIRS=${PAIRS:-"chest_push:ddpg chest_push:sac chest_pick_and_place:ddpg chest_pick_and_place:sac block_stack:ddpg block_stack:sac"}
-declare -A THESIS=([chest_push]=30 [chest_pick_and_place]=50 [block_stack]=100)
+declare -A THESIS=([chest_push]=30 [chest_pick_and_place]=50 [block_stack]=100
+                  [grid_door_key_15]=30 [grid_door_key_25]=50 [grid_door_key_35]=70)
 mkdir -p "$OUT_DIR"
 n=$(wc -w <<< "$PAIRS")
 export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-$(python -c "print(round(0.9 / $n, 3))")}
