@@ -47,8 +47,9 @@ def curves_of(run_dir: Path, metric: str = "success") -> list[dict]:
     epochs = np.array([r["epoch"] for r in rows])
     success = np.array([r[metric] for r in rows], float)  # (epochs, members)
     cap = np.array([r["cap"] for r in rows], float) if "cap" in rows[0] else None
-    sub = (np.array([r["subgoal_success"] for r in rows], float)   # (epochs, members, I)
-           if "subgoal_success" in rows[0] else None)
+    sub_key = next((k for k in ("subgoal_success", "subtask_success") if k in rows[0]), None)
+    sub = (np.array([r[sub_key] for r in rows], float)   # (epochs, members, I); UOF: subtasks
+           if sub_key else None)
     out = []
     fmt = lambda v: f"{v:g}" if isinstance(v, (int, float)) else str(v)
     for point, idx in groups.items():
