@@ -3,7 +3,7 @@ batches — the quantity that bounds the training loop's collection phase — un
 settings given on the command line (run one process per setting: XLA flags are read at start).
 
     XLA_FLAGS=... python bench/mjx_latency.py [--batch 16,512] [--unroll] [--iterations 4]
-                                              [--ls-iterations 8] [--label NAME]
+                                              [--ls-iterations 8] [--impl jax|warp] [--label NAME]
 """
 
 import argparse
@@ -29,8 +29,10 @@ p.add_argument("--iterations", type=int, default=4)
 p.add_argument("--ls-iterations", type=int, default=8)
 p.add_argument("--steps", type=int, default=50)
 p.add_argument("--label", default="baseline")
+p.add_argument("--impl", default="jax", help="jax | warp (MuJoCo Warp; needs warp-lang)")
 a = p.parse_args()
-cfg = scene.SceneConfig(iterations=a.iterations, ls_iterations=a.ls_iterations, unroll=a.unroll)
+cfg = scene.SceneConfig(iterations=a.iterations, ls_iterations=a.ls_iterations, unroll=a.unroll,
+                        impl=a.impl)
 env = envs_mjx.make("block_stack", scene=cfg)
 for n in (int(x) for x in a.batch.split(",")):
     s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), n))
@@ -49,4 +51,5 @@ for n in (int(x) for x in a.batch.split(",")):
         t0 = time.perf_counter(); jax.block_until_ready(run(s, acts)); best = min(best, time.perf_counter() - t0)
     print(json.dumps({"label": a.label, "batch": n, "ms_per_control_step": round(1e3 * best / a.steps, 3),
                       "ms_per_substep": round(1e3 * best / a.steps / cfg.substeps, 4),
-                      "compile_s": round(c, 1), "xla_flags": os.environ.get("XLA_FLAGS", "")}), flush=True)
+                      "compile_s": round(c, 1), "impl": a.impl,
+                      "xla_flags": os.environ.get("XLA_FLAGS", "")}), flush=True)

@@ -77,6 +77,9 @@ class SceneConfig:
     finger_max: float = FINGER_MAX
     """pad distance from the centre when fully open (m); the finger width lies in
     [0, 2 · finger_max]. The UOF stacking tasks use 0.05 (thesis 5.3.2: width in [0, 0.1])"""
+    impl: str = "jax"
+    """MJX implementation passed to ``mjx.put_model``: ``jax``, or ``warp`` (MuJoCo Warp,
+    needs warp-lang and a GPU; an experiment for the latency-bound loop, not yet validated)"""
 
 
 def block_xml(name: str, pos, color: str = COLORS[0], half: float = BLOCK_HALF,
@@ -151,7 +154,7 @@ class GripperEnv(GoalEnv):
         self.scene = scene
         xml = scene_xml(self.objects_xml(), scene, self.extra_xml())
         self.mj_model = mujoco.MjModel.from_xml_string(xml)
-        self.sys = mjx.put_model(self.mj_model)
+        self.sys = mjx.put_model(self.mj_model, impl=scene.impl)
         m = self.mj_model
         self._gripper_qpos = m.jnt_qposadr[m.joint("gripper").id]
         self._gripper_qvel = m.jnt_dofadr[m.joint("gripper").id]
