@@ -16,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-EXPERIMENTS = ("a2", "uof", "hac")
+EXPERIMENTS = ("a2", "uof", "hac", "gam")
 DEFAULT_TASK, DEFAULT_EPOCHS = "grid_door_key_15", 20
 
 
@@ -171,6 +171,9 @@ def main(argv=None) -> int:
     if argv[:1] in (["uof"], ["hac"]):
         from mjxa2 import cli_uof
         return cli_uof.main(argv[1:], argv[0])
+    if argv[:1] == ["gam"]:
+        from mjxa2 import cli_gam
+        return cli_gam.main(argv[1:])
     args = build_parser().parse_args(argv)
     config = validate(args)
     out = resolve_out(args, config)

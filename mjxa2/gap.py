@@ -6,8 +6,9 @@ manipulation policy: ``y1`` the grasped hook is separated (probability), ``y2`` 
 (probability) and ``y3`` the mean movement of the other hooks. A 512-512-256 ReLU MLP, sigmoid
 heads trained with binary cross-entropy for y1 and y2, a linear head with smooth-L1 for y3,
 Adam 1e-3, batch 1024, 10000 steps (thesis 6.3.2; original-code-notes.md). One addition: the
-inputs are standardised with the training set's mean and std (kept with the parameters), since
-grasp positions (~0.1 m) and features (~1) differ in scale by an order of magnitude.
+inputs are standardised with the training set's mean and std (std floor 0.01, clipped to ±5, as
+the RL input normaliser; kept with the parameters), since grasp positions (~0.1 m) and
+features (~1) differ in scale by an order of magnitude.
 
 MAGF keeps the grasps whose predictions afford the intents (ϵ = 0, thesis Definition 2):
 
@@ -63,7 +64,7 @@ def model(config: GAPConfig = GAPConfig()) -> nn.Module:
 
 
 def _apply(params, net, x):
-    return net.apply(params["net"], (x - params["mean"]) / params["std"])
+    return net.apply(params["net"], jnp.clip((x - params["mean"]) / params["std"], -5.0, 5.0))
 
 
 def loss_fn(params, net, x, labels: Labels):
@@ -82,7 +83,7 @@ def train(key: jax.Array, x: jax.Array, labels: Labels, config: GAPConfig = GAPC
     opt = optax.adam(config.learning_rate)
     k_init, k_batch = jax.random.split(key)
     params = {"net": net.init(k_init, x[:1]), "mean": jnp.mean(x, 0),
-              "std": jnp.std(x, 0) + 1e-6}
+              "std": jnp.maximum(jnp.std(x, 0), 1e-2)}
 
     def step(carry, k):
         net_params, opt_state = carry

@@ -1,0 +1,454 @@
+"""``python train.py gam --hooks 2C|3C|4C|3C+|3S --stage data|policy|gap|filter|all --out DIR``:
+the GAM pipeline of thesis ch. 6 (Algorithm 3), one stage at a time or all four in order.
+
+* ``data``: record the grasp data set (:func:`mjxa2.gam_data.record`) → ``grasps.npz``;
+* ``policy``: the manipulation DQN (:mod:`mjxa2.gam`; ``--actions cm|hm|slm``, SLM has nothing
+  to train) on the recorded grasps, ``--seeds`` seeds in one program → ``policy.msgpack``,
+  ``policy_metrics.jsonl``;
+* ``gap``: every recorded grasp labelled by the greedy policy of the first seed
+  (:meth:`envs_mjx.hook_manip.HookManip.label_grasps`) → ``labels.npz``; GAP
+  (:func:`mjxa2.gap.train`) fitted on the grasps of ``1 − --test-split`` of the scenes →
+  ``gap.msgpack``; held-out AUCs of the separation / drop heads and the movement MAE;
+* ``filter``: Algorithm 3 on the held-out grasps: MAGF strategies I, II, III
+  (:func:`mjxa2.gap.keep`, ``--y1-min``, ``--y3-max``) and the policy's separation / drop /
+  movement on the kept grasps against all of them, and the share discarded.
+
+Every stage adds its section to ``metrics.json`` and its settings to ``config.json`` in
+``--out``. Defaults are the thesis scale (250000 recorded grasps, from at most 40000 scenes; DQN
+2e6 env steps; GAP 10000 steps); every number can be lowered for a
+smoke run. Bad input exits with code 2 and one line, before any compilation.
+
+CPU smoke run (2C, 8 scenes; about 3 minutes cold on 2 cores, most of it compiling)::
+
+    python train.py gam --hooks 2C --out runs/gam-smoke --scenes 8 --chunk 8 --stab-chunk 32 \
+        --settle-steps 300 --resolution 32 --n-points 512 --n-seeds 64 --encoder-steps 20 \
+        --encoder-hidden 32 --steps 960 --envs 8 --iterations 20 --buffer 2000 --warmup 100 \
+        --epsilon-steps 500 --target-period 50 --dqn-hidden 64,64 --gap-steps 200 \
+        --gap-batch 64 --gap-hidden 64,64 --label-batch 64 --test-split 0.5 --fast-compile
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+HOOKS = ("2C", "3C", "4C", "3C+", "3S")         # envs_mjx.hooks.TASKS (tested to agree)
+STAGES = ("data", "policy", "gap", "filter")
+ACTIONS = ("cm", "hm", "slm")
+GRASPS, POLICY, LABELS, GAP, METRICS = ("grasps.npz", "policy.msgpack", "labels.npz",
+                                        "gap.msgpack", "metrics.json")
+NEEDS = {"data": (), "policy": (GRASPS,), "gap": (GRASPS, POLICY), "filter": (GRASPS, LABELS, GAP)}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        sys.exit(2)
+
+
+def fail(message: str):
+    sys.stderr.write(f"train.py gam: error: {message}\n")
+    sys.exit(2)
+
+
+def _ints(text: str) -> tuple[int, ...]:
+    return tuple(int(v) for v in text.split(",") if v.strip())
+
+
+def build_parser():
+    p = _Parser(prog="train.py gam", description=__doc__,
+                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--hooks", default="3C", help=" | ".join(HOOKS))
+    p.add_argument("--stage", default="all", help=" | ".join(STAGES + ("all",)))
+    p.add_argument("--out", default=None, help="run directory (required)")
+    p.add_argument("--actions", default="cm", help="manipulation action set: cm | hm | slm")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the data and GAP")
+    # data
+    p.add_argument("--grasps", type=int, default=250000,
+                   help="recorded grasps wanted (0: all of --scenes); stops early")
+    p.add_argument("--scenes", type=int, default=40000,
+                   help="most dropped scenes (10 TAGs each)")
+    p.add_argument("--chunk", type=int, default=64, help="scenes per compiled program")
+    p.add_argument("--stab-chunk", type=int, default=256, help="grasps per stability program")
+    p.add_argument("--settle-steps", type=int, default=500, help="physics steps after the drop")
+    p.add_argument("--close-steps", type=int, default=50, help="physics steps closing the fingers")
+    p.add_argument("--move-steps", type=int, default=40, help="physics steps of each action")
+    p.add_argument("--action-settle-steps", type=int, default=20,
+                   help="physics steps holding after each action")
+    p.add_argument("--resolution", type=int, default=64, help="rays per side of each camera view")
+    p.add_argument("--n-points", type=int, default=2048, help="cloud points for the grasp test")
+    p.add_argument("--n-seeds", type=int, default=128, help="grasp seeds per cloud")
+    p.add_argument("--n-angles", type=int, default=8, help="approach angles per seed")
+    p.add_argument("--encoder-steps", type=int, default=200, help="encoder training steps")
+    p.add_argument("--encoder-hidden", default="64,128", help="encoder shared-MLP layers")
+    # policy
+    p.add_argument("--seeds", type=int, default=1, help="DQN seeds, one vmapped program")
+    p.add_argument("--steps", type=float, default=2e6, help="DQN env-step budget per seed")
+    p.add_argument("--envs", type=int, default=16, help="parallel episodes per iteration")
+    p.add_argument("--iterations", type=int, default=100, help="iterations per logged epoch")
+    p.add_argument("--buffer", type=float, default=1e6, help="DQN replay capacity")
+    p.add_argument("--warmup", type=int, default=2000, help="DQN random warm-up env steps")
+    p.add_argument("--epsilon-steps", type=int, default=50000, help="env steps of the ε decay")
+    p.add_argument("--target-period", type=int, default=1000, help="updates per target copy")
+    p.add_argument("--dqn-hidden", default="256,256,256", help="Q-network layers")
+    # gap / filter
+    p.add_argument("--label-batch", type=int, default=4096, help="grasps labelled at a time")
+    p.add_argument("--gap-steps", type=int, default=10000, help="GAP training steps")
+    p.add_argument("--gap-batch", type=int, default=1024, help="GAP batch size")
+    p.add_argument("--gap-hidden", default="512,512,256", help="GAP MLP layers")
+    p.add_argument("--test-split", type=float, default=0.2, help="share of scenes held out")
+    p.add_argument("--y1-min", type=float, default=0.5, help="MAGF intent: separation ≥ y1-min")
+    p.add_argument("--y3-max", type=float, default=0.01, help="MAGF intent: movement ≤ y3-max, m")
+    p.add_argument("--fast-compile", action="store_true",
+                   help="XLA optimisation level 0 for recording and labelling (smoke runs)")
+    p.add_argument("--quiet", action="store_true", help="less output")
+    return p
+
+
+def validate(args) -> dict:
+    if args.hooks not in HOOKS:
+        fail(f"unknown --hooks {args.hooks!r}; valid: {', '.join(HOOKS)}")
+    if args.stage not in STAGES + ("all",):
+        fail(f"unknown --stage {args.stage!r}; valid: {', '.join(STAGES + ('all',))}")
+    if args.actions not in ACTIONS:
+        fail(f"unknown --actions {args.actions!r}; valid: {', '.join(ACTIONS)}")
+    if args.out is None:
+        fail("--out DIR is required")
+    if not 0.0 <= args.y1_min <= 1.0:
+        fail(f"--y1-min must lie in [0, 1], got {args.y1_min}")
+    if not args.y3_max >= 0.0:
+        fail(f"--y3-max must be >= 0 (m), got {args.y3_max}")
+    if not 0.0 <= args.test_split < 1.0:
+        fail(f"--test-split must lie in [0, 1), got {args.test_split}")
+    for name, value, low in (("--scenes", args.scenes, 1), ("--grasps", args.grasps, 0), ("--chunk", args.chunk, 1),
+                             ("--stab-chunk", args.stab_chunk, 1),
+                             ("--settle-steps", args.settle_steps, 1),
+                             ("--close-steps", args.close_steps, 1),
+                             ("--move-steps", args.move_steps, 1),
+                             ("--action-settle-steps", args.action_settle_steps, 1),
+                             ("--resolution", args.resolution, 2),
+                             ("--n-points", args.n_points, 16), ("--n-seeds", args.n_seeds, 1),
+                             ("--n-angles", args.n_angles, 1),
+                             ("--encoder-steps", args.encoder_steps, 1),
+                             ("--seeds", args.seeds, 1), ("--steps", args.steps, 1),
+                             ("--envs", args.envs, 1), ("--iterations", args.iterations, 1),
+                             ("--buffer", args.buffer, 1), ("--warmup", args.warmup, 0),
+                             ("--epsilon-steps", args.epsilon_steps, 1),
+                             ("--target-period", args.target_period, 1),
+                             ("--label-batch", args.label_batch, 1),
+                             ("--gap-steps", args.gap_steps, 1), ("--gap-batch", args.gap_batch, 1),
+                             ("--seed", args.seed, 0)):
+        if value < low:
+            fail(f"{name} must be >= {low}, got {value:g}")
+    hidden = {}
+    for name, text in (("--encoder-hidden", args.encoder_hidden),
+                       ("--dqn-hidden", args.dqn_hidden), ("--gap-hidden", args.gap_hidden)):
+        try:
+            h = _ints(text)
+        except ValueError:
+            h = ()
+        if not h or min(h) < 1:
+            fail(f"{name} must be positive layer sizes like 64,64, got {text!r}")
+        hidden[name] = h
+    out = Path(args.out)
+    stages = STAGES if args.stage == "all" else (args.stage,)
+    if stages[0] == "data" and (out / GRASPS).exists():
+        fail(f"{out / GRASPS} already exists; choose another --out or run a later --stage")
+    for f in NEEDS[stages[0]]:
+        if not (out / f).exists():
+            fail(f"--stage {stages[0]} needs {out / f}; run the earlier stages first")
+    if stages[0] != "data":
+        old = json.loads((out / "config.json").read_text()) if (out / "config.json").exists() \
+            else {}
+        if old.get("hooks", args.hooks) != args.hooks:
+            fail(f"{out} holds a {old['hooks']} run, not {args.hooks}")
+    return {"hooks": args.hooks, "stages": list(stages), "actions": args.actions,
+            "seed": args.seed,
+            "record": {"chunk": args.chunk, "stab_chunk": args.stab_chunk,
+                       "settle_steps": args.settle_steps, "close_steps": args.close_steps,
+                       "move_steps": args.move_steps,
+                       "action_settle_steps": args.action_settle_steps,
+                       "resolution": args.resolution, "n_points": args.n_points,
+                       "n_seeds": args.n_seeds, "n_angles": args.n_angles,
+                       "encoder_steps": args.encoder_steps,
+                       "encoder_hidden": list(hidden["--encoder-hidden"]),
+                       "fast_compile": bool(args.fast_compile)},
+            "scenes": args.scenes, "grasps": args.grasps,
+            "policy": {"actions": args.actions, "seeds": args.seeds, "steps": int(args.steps),
+                       "envs": args.envs, "iterations": args.iterations,
+                       "buffer": int(args.buffer), "warmup": args.warmup,
+                       "epsilon_steps": args.epsilon_steps, "target_period": args.target_period,
+                       "hidden": list(hidden["--dqn-hidden"])},
+            "gap": {"steps": args.gap_steps, "batch": args.gap_batch,
+                    "hidden": list(hidden["--gap-hidden"]), "test_split": args.test_split,
+                    "label_batch": args.label_batch},
+            "filter": {"y1_min": args.y1_min, "y3_max": args.y3_max}}
+
+
+# --- run-directory helpers -----------------------------------------------------------------------
+def _update_json(path: Path, section: str, value) -> None:
+    from mjxa2 import io
+    old = json.loads(path.read_text()) if path.exists() else {}
+    old[section] = _finite(io.to_jsonable(value))
+    path.write_text(json.dumps(old, indent=2) + "\n")
+
+
+def _finite(x):
+    """NaN (an AUC of one class) → null, so that metrics.json stays standard JSON."""
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_finite(v) for v in x]
+    return None if isinstance(x, float) and x != x else x
+
+
+def _save_config(out: Path, config: dict, stage: str) -> None:
+    path = out / "config.json"
+    old = json.loads(path.read_text()) if path.exists() else {}
+    old["hooks"] = config["hooks"]
+    old[stage] = config["record"] | {"scenes": config["scenes"], "grasps": config["grasps"],
+                                     "seed": config["seed"]} \
+        if stage == "data" else config[stage]
+    from mjxa2 import io
+    path.write_text(json.dumps(io.to_jsonable(old), indent=2) + "\n")
+
+
+def _task(out: Path, actions: str):
+    """The scene and manipulation task of the recorded data set, with action set ``actions``."""
+    import dataclasses
+
+    from envs_mjx import hook_manip, hooks
+    from mjxa2 import gam_data
+
+    arrays, dcfg, _ = gam_data.load(out / GRASPS)
+    rc = gam_data.RecordConfig(**{k: tuple(v) if isinstance(v, list) else v
+                                  for k, v in dcfg["record"].items()})
+    hook_cfg, _, _, _, manip_cfg = gam_data._configs(dcfg["task"], rc)
+    scene = hooks.HookScene(hook_cfg)
+    manip = hook_manip.HookManip(scene, dataclasses.replace(manip_cfg,
+                                                            action_set=actions.upper()))
+    return scene, manip, arrays, dcfg
+
+
+def _jit(config: dict, f):
+    """``jax.jit``, at XLA optimisation level 0 under ``--fast-compile`` (smoke runs)."""
+    import jax
+    fast = config["record"]["fast_compile"]
+    return jax.jit(f, compiler_options={"xla_backend_optimization_level": 0} if fast else None)
+
+
+def _agent(manip, pcfg: dict):
+    from mjxa2.agents import gam_dqn
+    cfg = gam_dqn.GamDQNConfig(hidden=tuple(pcfg["hidden"]), buffer_size=pcfg["buffer"],
+                               warmup_steps=pcfg["warmup"], epsilon_steps=pcfg["epsilon_steps"],
+                               target_period=pcfg["target_period"])
+    return gam_dqn.make_gam_dqn(manip.obs_size, manip.num_actions, cfg)
+
+
+def _split(scenes, test_split: float, seed: int):
+    """(train, test) masks over grasps, whole scenes held out; all grasps in both if 1 scene."""
+    import numpy as np
+    ids = np.unique(scenes)
+    rng = np.random.default_rng(seed)
+    n_test = int(round(test_split * len(ids)))
+    n_test = min(max(n_test, 1 if test_split > 0 else 0), len(ids) - 1)
+    if n_test <= 0:
+        every = np.ones(len(scenes), bool)
+        return every, every
+    test = np.isin(scenes, rng.permutation(ids)[:n_test])
+    return ~test, test
+
+
+# --- stages --------------------------------------------------------------------------------------
+def stage_data(out: Path, config: dict, log) -> dict:
+    import jax
+
+    from mjxa2 import gam_data
+    r = config["record"]
+    cfg = gam_data.RecordConfig(**{k: tuple(v) if isinstance(v, list) else v
+                                   for k, v in r.items()})
+    arrays, counts = gam_data.record(jax.random.PRNGKey(config["seed"]), config["hooks"],
+                                     config["scenes"], cfg, log=log,
+                                     max_grasps=config["grasps"])
+    gam_data.save(out / GRASPS, arrays,
+                  gam_data.dataset_config(config["hooks"], config["scenes"], cfg, config["seed"]),
+                  counts)
+    if counts["stable"] == 0:
+        log("warning: no grasp was held and stable; later stages need at least one")
+    return counts
+
+
+def stage_policy(out: Path, config: dict, log) -> dict:
+    import jax
+    import numpy as np
+    from flax import serialization
+
+    from mjxa2 import gam, gam_data
+    pcfg = config["policy"]
+    scene, manip, arrays, _ = _task(out, pcfg["actions"])
+    t0 = time.time()
+    if manip.num_actions == 0:                              # SLM: the lift alone
+        (out / POLICY).write_bytes(b"")
+        _update_json(out / METRICS, "policy", {"actions": "slm", "trained": False})
+        return {"actions": "slm", "trained": False}
+    if len(arrays["hook"]) == 0:
+        fail(f"{out / GRASPS} holds no grasp to train on")
+    grasps = gam_data.restart_grasps(arrays)
+    agent = _agent(manip, pcfg)
+    tcfg = gam.GamTrainConfig(num_envs=pcfg["envs"], iterations=pcfg["iterations"])
+    init, epoch = gam.make_train(gam_data.FromRestart(manip), agent, tcfg)
+    per_epoch = pcfg["envs"] * manip.episode_steps * pcfg["iterations"]
+    n_epochs = max(1, -(-pcfg["steps"] // per_epoch))
+    keys = jax.random.split(jax.random.PRNGKey(config["seed"] + 1), pcfg["seeds"])
+    ts = jax.device_put(jax.jit(jax.vmap(init))(keys), jax.devices()[0])
+    run = jax.jit(jax.vmap(epoch, in_axes=(0, None)))     # long-running: always optimised
+    path = out / "policy_metrics.jsonl"
+    path.unlink(missing_ok=True)
+    from mjxa2 import io
+    for e in range(n_epochs):
+        ts, m = run(ts, grasps)
+        m = {k: np.asarray(v).mean(axis=-1) for k, v in jax.device_get(m).items()}
+        row = {"epoch": e + 1, "env_steps": np.asarray(ts.env_steps),
+               "wall_s": round(time.time() - t0, 2), **m}
+        with open(path, "a") as f:
+            f.write(json.dumps(io.to_jsonable(row)) + "\n")
+        log(f"policy epoch {e + 1}/{n_epochs}: env steps {int(np.mean(ts.env_steps))}, "
+            f"separated {np.mean(m['separated']):.3f}, dropped {np.mean(m['dropped']):.3f}, "
+            f"return {np.mean(m['return']):.2f}")
+    (out / POLICY).write_bytes(serialization.to_bytes(jax.device_get(ts.agent)))
+    result = {"actions": pcfg["actions"], "trained": True, "epochs": n_epochs,
+              "env_steps": np.asarray(ts.env_steps), "updates": np.asarray(ts.agent.updates),
+              "final": {k: v for k, v in m.items()}, "wall_s": round(time.time() - t0, 2)}
+    _update_json(out / METRICS, "policy", result)
+    return result
+
+
+def _load_policy(out: Path, manip, pcfg: dict):
+    """``obs → action`` of the first seed's greedy policy (SLM: a constant)."""
+    import jax
+    import jax.numpy as jnp
+    from flax import serialization
+
+    from mjxa2 import gam
+    if manip.num_actions == 0:
+        return lambda obs: jnp.zeros((), jnp.int32)
+    agent = _agent(manip, pcfg)
+    template = jax.eval_shape(jax.vmap(agent.init),
+                              jax.random.split(jax.random.PRNGKey(0), pcfg["seeds"]))
+    state = serialization.from_bytes(template, (out / POLICY).read_bytes())
+    first = jax.tree.map(lambda x: jnp.asarray(x)[0], state)
+    return gam.greedy_policy(agent, first)
+
+
+def stage_gap(out: Path, config: dict, log) -> dict:
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    from flax import serialization
+
+    from mjxa2 import gam_data, gap
+    old = json.loads((out / "config.json").read_text())
+    pcfg = old.get("policy", config["policy"])
+    gcfg = config["gap"]
+    scene, manip, arrays, _ = _task(out, pcfg["actions"])
+    if len(arrays["hook"]) == 0:
+        fail(f"{out / GRASPS} holds no grasp to label")
+    t0 = time.time()
+    policy = _load_policy(out, manip, pcfg)
+    grasps = gam_data.restart_grasps(arrays)
+    task = gam_data.FromRestart(manip)
+    lab = _jit(config, lambda g: task.label_grasps(policy, g, min(gcfg["label_batch"],
+                                                              len(arrays["hook"]))))(grasps)
+    lab = {k: np.asarray(v) for k, v in lab._asdict().items()}
+    np.savez_compressed(out / LABELS, **lab)
+    t_label = time.time() - t0
+    log(f"labelled {len(lab['separated'])} grasps in {t_label:.1f} s: separated "
+        f"{lab['separated'].mean():.3f}, dropped {lab['dropped'].mean():.3f}, movement "
+        f"{lab['movement'].mean():.4f} m")
+    train, test = _split(arrays["scene"], gcfg["test_split"], config["seed"])
+    x = np.asarray(gap.grasp_input(arrays["tip"], arrays["rot"], arrays["feature"]))
+    labels = gap.Labels(*(jnp.asarray(lab[k][train], jnp.float32)
+                          for k in ("separated", "dropped", "movement")))
+    net = gap.GAPConfig(hidden=tuple(gcfg["hidden"]), batch_size=gcfg["batch"],
+                        steps=gcfg["steps"])
+    params, losses = gap.train(jax.random.PRNGKey(config["seed"] + 2), jnp.asarray(x[train]),
+                               labels, net)
+    (out / GAP).write_bytes(serialization.msgpack_serialize(jax.device_get(params)))
+    pred = jax.device_get(gap.predict(params, x[test], net))
+    result = {"grasps": int(len(x)), "train": int(train.sum()), "test": int(test.sum()),
+              "label_rate": {k: float(v.mean()) for k, v in lab.items()},
+              "auc_separated": gap.auc(pred.separated, lab["separated"][test]),
+              "auc_dropped": gap.auc(pred.dropped, lab["dropped"][test]),
+              "movement_mae": float(np.mean(np.abs(pred.movement - lab["movement"][test]))),
+              "movement_mae_constant": float(np.mean(np.abs(
+                  lab["movement"][test] - lab["movement"][train].mean()))),
+              "loss_first": float(np.asarray(losses)[0]),
+              "loss_last": float(np.asarray(losses)[-1]),
+              "wall_label_s": round(t_label, 2), "wall_s": round(time.time() - t0, 2)}
+    _update_json(out / METRICS, "gap", result)
+    return result
+
+
+def stage_filter(out: Path, config: dict, log) -> dict:
+    import jax
+    import numpy as np
+    from flax import serialization
+
+    from mjxa2 import gam_data, gap
+    old = json.loads((out / "config.json").read_text())
+    gcfg = old.get("gap", config["gap"])
+    fcfg = config["filter"]
+    arrays, _, _ = gam_data.load(out / GRASPS)
+    with np.load(out / LABELS) as z:
+        lab = {k: z[k] for k in z.files}
+    params = serialization.msgpack_restore((out / GAP).read_bytes())
+    _, test = _split(arrays["scene"], gcfg["test_split"], config["seed"])
+    x = np.asarray(gap.grasp_input(arrays["tip"], arrays["rot"], arrays["feature"]))[test]
+    net = gap.GAPConfig(hidden=tuple(gcfg["hidden"]))
+    pred = jax.device_get(gap.predict(params, x, net))
+    t = {k: v[test] for k, v in lab.items()}
+    rates = lambda m: {"separated": float(t["separated"][m].mean()) if m.any() else None,
+                       "dropped": float(t["dropped"][m].mean()) if m.any() else None,
+                       "movement": float(t["movement"][m].mean()) if m.any() else None}
+    result = {"grasps": int(test.sum()), "y1_min": fcfg["y1_min"], "y3_max": fcfg["y3_max"],
+              "all": rates(np.ones(int(test.sum()), bool))}
+    for s in gap.STRATEGIES:
+        kept = np.asarray(gap.keep(pred, s, fcfg["y1_min"], fcfg["y3_max"]))
+        result[s] = {"kept": int(kept.sum()), "discarded": float(1 - kept.mean()),
+                     **rates(kept)}
+        log(f"filter {s}: kept {int(kept.sum())}/{len(kept)}, separated "
+            f"{result[s]['separated']} vs {result['all']['separated']:.3f} (all)")
+    _update_json(out / METRICS, "filter", result)
+    return result
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    config = validate(args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(".jax_cache").resolve()))
+    import jax
+    jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+    log = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+    run = {"data": stage_data, "policy": stage_policy, "gap": stage_gap, "filter": stage_filter}
+    print(f"mjxa2 gam: {config['hooks']}, stages {', '.join(config['stages'])} → {out}")
+    for stage in config["stages"]:
+        t = time.time()
+        _save_config(out, config, stage)
+        result = run[stage](out, config, log)
+        if stage == "data":
+            _update_json(out / METRICS, "data", result)
+        print(f"stage {stage} done in {time.time() - t:.1f} s: "
+              + json.dumps(_short(result)), flush=True)
+    return 0
+
+
+def _short(result: dict) -> dict:
+    from mjxa2 import io
+    return {k: v for k, v in io.to_jsonable(result).items() if not isinstance(v, list)
+            or len(v) <= 4}
