@@ -20,11 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
-        sys.exit(2)
+from mjxa2 import cli
 
 
 def curves_of(run_dir: Path, metric: str = "success") -> list[dict]:
@@ -83,8 +79,7 @@ def table(curves: list[dict], early: int) -> str:
 
 
 def fail(message: str):
-    sys.stderr.write(f"eval.py: error: {message}\n")
-    sys.exit(2)
+    cli.fail("eval.py", message)
 
 
 def _saved_config(default, saved):
@@ -196,8 +191,7 @@ def memory(args) -> int:
             task = uof.option_task(env)
             low = ddpg.make_ddpg(env.obs_size, env.goal_size, env.action_size)
             high = ddpg.make_ddpg(env.obs_size, env.goal_size, env.goal_size)
-            run_cfg = {k: v for k, v in cfg["run"].items() if k != "separated"}
-            hcfg = hac.HACConfig(horizon=cfg["horizon"], **run_cfg,
+            hcfg = hac.HACConfig(horizon=cfg["horizon"], **cfg["run"],
                                  test_steps=env.config.test_episode_length)
             init, _ = hac.vmapped(task, low, high, hcfg)
             keys = jax.ShapeDtypeStruct((n, 2), jax.numpy.uint32)
@@ -233,7 +227,7 @@ def memory(args) -> int:
 
 
 def main(argv=None) -> int:
-    p = _Parser(prog="eval.py", description=__doc__,
+    p = cli.Parser(prog="eval.py", description=__doc__,
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("runs", nargs="+", help="run directories written by train.py")
     p.add_argument("--figure", default=None,

@@ -16,23 +16,18 @@ import sys
 import time
 from pathlib import Path
 
+from mjxa2 import cli
+
 EXPERIMENTS = ("a2", "uof", "hac", "gam")
 DEFAULT_TASK, DEFAULT_EPOCHS = "grid_door_key_15", 20
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit code 2
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
-        sys.exit(2)
-
-
 def fail(message: str):
-    sys.stderr.write(f"train.py: error: {message}\n")
-    sys.exit(2)
+    cli.fail("train.py", message)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="train.py", description=__doc__,
+    p = cli.Parser(prog="train.py", description=__doc__,
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("experiment", nargs="?", default="a2", help=f"one of {', '.join(EXPERIMENTS)}")
     p.add_argument("--task", default=DEFAULT_TASK, help="task name (envs_mjx.names())")

@@ -36,6 +36,8 @@ import sys
 import time
 from pathlib import Path
 
+from mjxa2 import cli
+
 HOOKS = ("2C", "3C", "4C", "3C+", "3S")         # envs_mjx.hooks.TASKS (tested to agree)
 STAGES = ("data", "policy", "gap", "filter")
 ACTIONS = ("cm", "hm", "slm")
@@ -44,15 +46,8 @@ GRASPS, POLICY, LABELS, GAP, METRICS = ("grasps.npz", "policy.msgpack", "labels.
 NEEDS = {"data": (), "policy": (GRASPS,), "gap": (GRASPS, POLICY), "filter": (GRASPS, LABELS, GAP)}
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
-        sys.exit(2)
-
-
 def fail(message: str):
-    sys.stderr.write(f"train.py gam: error: {message}\n")
-    sys.exit(2)
+    cli.fail("train.py gam", message)
 
 
 def _ints(text: str) -> tuple[int, ...]:
@@ -60,7 +55,7 @@ def _ints(text: str) -> tuple[int, ...]:
 
 
 def build_parser():
-    p = _Parser(prog="train.py gam", description=__doc__,
+    p = cli.Parser(prog="train.py gam", description=__doc__,
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--hooks", default="3C", help=" | ".join(HOOKS))
     p.add_argument("--stage", default="all", help=" | ".join(STAGES + ("all",)))

@@ -25,6 +25,8 @@ import sys
 import time
 from pathlib import Path
 
+from mjxa2 import cli
+
 #: task → epochs of the authors' code (original-code-notes.md)
 THESIS_EPOCHS = {"uof_task1": 301, "uof_task2": 801, "uof_task3": 1001, "uof_task4": 1501,
                  "uof_pyramid": 2001, "uof_rotation": 301}
@@ -34,19 +36,12 @@ GRID = ("demo", "ae")
 _RESUMABLE = {"epochs", "checkpoint_every", "quiet", "resume", "out"}
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
-        sys.exit(2)
-
-
 def fail(message: str):
-    sys.stderr.write(f"train.py: error: {message}\n")
-    sys.exit(2)
+    cli.fail("train.py", message)
 
 
 def build_parser(experiment: str = "uof"):
-    p = _Parser(prog=f"train.py {experiment}", description=__doc__,
+    p = cli.Parser(prog=f"train.py {experiment}", description=__doc__,
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="1", help="1 | 2 | 3 | 4 | pyramid | rotation (or uof_*)")
     p.add_argument("--mode", default="parallel", help="parallel | separate")
@@ -199,8 +194,7 @@ def main(argv=None, experiment: str = "uof") -> int:
         H = config["horizon"]
         high = ddpg.make_ddpg(env.obs_size, env.goal_size, env.goal_size,
                               ddpg.DDPGConfig(tau=0.1, value_clip=(-float(-(-env.episode_length // H)), 0.0)))
-        run = {k: v for k, v in config["run"].items() if k != "separated"}
-        cfg = hac.HACConfig(horizon=H, **run, test_steps=env.config.test_episode_length)
+        cfg = hac.HACConfig(horizon=H, **config["run"], test_steps=env.config.test_episode_length)
         vmapped = hac.vmapped
     else:
         high = giol.make_giol(env.obs_size, 0 if cfg_sep(config) else task.num_options,

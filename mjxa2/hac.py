@@ -60,20 +60,11 @@ def goal_bounds(env) -> tuple[jax.Array, jax.Array]:
 
 
 @dataclasses.dataclass(frozen=True)
-class HACConfig:
-    """HAC schedule (Levy et al. 2019) on the UOF epoch shape."""
+class HACConfig(uof.UOFConfig):
+    """HAC on the UOF epoch shape (the same schedule and replay settings), plus its horizon."""
 
     horizon: int = 10
     """H: low-level steps a subgoal gets"""
-    cycles: int = 50
-    episodes: int = 16
-    low_updates: int = 40
-    high_updates: int = 40
-    batch_size: int = 128
-    buffer_capacity: int = 1_000_000
-    her_k: int = 4
-    test_episodes: int = 30
-    test_steps: int = 50
 
 
 @struct.dataclass
