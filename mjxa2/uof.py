@@ -20,7 +20,7 @@ def segment_rows(new_segment: jax.Array, goal: jax.Array, length: jax.Array, max
     ``new_segment[t]`` (T,) is True where a high-level action is chosen at step t (step 0
     always starts one), ``goal[t]`` (T, G) is the low-level goal in force at step t, ``length``
     the valid steps. Segment k covers transitions ``[start_k, end_k)``, ``end_k`` being the
-    next start (or ``length``), and is stored with the goal of its last step. Returns ``row_start (R,), row_end (R,), row_goal (R, G),
+    next start (or ``length``). Returns ``row_start (R,), row_end (R,), row_goal (R, G),
     n_rows``; segments beyond ``max_rows`` are dropped, so ``max_rows`` should bound the
     options per episode.
     """
@@ -32,12 +32,8 @@ def segment_rows(new_segment: jax.Array, goal: jax.Array, length: jax.Array, max
     row_start = jnp.full(max_rows, length, jnp.int32).at[at].set(t, mode="drop")
     ends_of = jnp.where(starts & (seg >= 1), seg - 1, max_rows)   # a start ends the previous
     row_end = jnp.full(max_rows, length, jnp.int32).at[ends_of].set(t, mode="drop")
-    n_rows = jnp.minimum(n, max_rows).astype(jnp.int32)
-    # the goal a segment is stored with: its subgoal at the segment's last step (the one the
-    # option's success was judged against; the subgoal tracks the state), as A2's rows
-    last = goal[jnp.clip(row_end - 1, 0, goal.shape[0] - 1)]
-    row_goal = jnp.where((jnp.arange(max_rows) < n_rows)[:, None], last, 0.0)
-    return row_start, row_end, row_goal, n_rows
+    row_goal = jnp.zeros((max_rows, goal.shape[-1]), goal.dtype).at[at].set(goal, mode="drop")
+    return row_start, row_end, row_goal, jnp.minimum(n, max_rows).astype(jnp.int32)
 
 
 # --------------------------------------------------------------------------------------------

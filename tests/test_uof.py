@@ -14,7 +14,7 @@ def test_segment_rows_of_a_hand_made_episode():
     assert int(n) == 4
     np.testing.assert_array_equal(start[:4], [0, 3, 5, 6])
     np.testing.assert_array_equal(end[:4], [3, 5, 6, 9])
-    np.testing.assert_array_equal(g[:4, 0], [20, 40, 50, 80])   # goal of each last step
+    np.testing.assert_array_equal(g[:4, 0], [0, 30, 50, 60])
     # more segments than rows: the first max_rows are kept, the last one ends at the next start
     start, end, g, n = uof.segment_rows(new, goal, jnp.int32(9), max_rows=2)
     assert int(n) == 2 and end.tolist() == [3, 5]
