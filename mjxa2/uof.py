@@ -20,7 +20,9 @@ def segment_rows(new_segment: jax.Array, goal: jax.Array, length: jax.Array, max
     ``new_segment[t]`` (T,) is True where a high-level action is chosen at step t (step 0
     always starts one), ``goal[t]`` (T, G) is the low-level goal in force at step t, ``length``
     the valid steps. Segment k covers transitions ``[start_k, end_k)``, ``end_k`` being the
-    next start (or ``length``). Returns ``row_start (R,), row_end (R,), row_goal (R, G),
+    next start (or ``length``), and is stored with the goal of its *first* step (storing the
+    last step's instead, as A2's rows do, learned the grasp subtask of UOF task 1 slower in a
+    2-seed CPU comparison: bench/results/uof_task1_cpu/). Returns ``row_start (R,), row_end (R,), row_goal (R, G),
     n_rows``; segments beyond ``max_rows`` are dropped, so ``max_rows`` should bound the
     options per episode.
     """
