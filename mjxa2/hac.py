@@ -41,7 +41,7 @@ from typing import Any  # noqa: E402
 
 from flax import struct  # noqa: E402
 
-from mjxa2 import explore, replay, uof  # noqa: E402
+from mjxa2 import replay, uof  # noqa: E402
 from mjxa2.replay import Transition  # noqa: E402
 
 
@@ -124,7 +124,6 @@ def make_train(task: uof.OptionTask, low, high, cfg: HACConfig):
     to_action = lambda g: jnp.clip(2.0 * (g - lo) / (hi - lo) - 1.0, -1, 1)
     reset, step = jax.vmap(env.reset), jax.vmap(env.step)
     option_goals, chain = jax.vmap(task.option_goals), jax.vmap(task.chain)
-    rows_fn = jax.vmap(lambda n, g, l: uof.segment_rows(n, g, l, T))
 
     def rollout(st_low, st_high, key, demo, T_, low_ex=None, high_ex=None):
         k_reset, k_steps = jax.random.split(key)
@@ -184,24 +183,12 @@ def make_train(task: uof.OptionTask, low, high, cfg: HACConfig):
         low_ex = low.exploration(jnp.zeros(()), st.env_steps, False)
         high_ex = low.exploration(jnp.zeros(()), st.env_steps, False)
         out = rollout(st.low, st.high, k_roll, demo, T, low_ex, high_ex)
-        faulted = jnp.any(out["fault"], 1)
-        length = jnp.where(faulted, 0, T).astype(jnp.int32)
-        start, end, goal, n_rows = rows_fn(out["new"], out["goal"], length)
-        lb = replay.insert(st.low_buffer, replay.Episodes(
-            out["obs_all"], out["ag_all"], out["action"], length, jnp.zeros(E, bool),
-            start, end, goal, n_rows))
+        low_state, lb, faulted, length = uof.store_low(low, st.low, st.low_buffer, out)
         seen = jnp.broadcast_to(~faulted[:, None], out["ag_all"].shape[:2])
-        low_state = low.observe(st.low, out["obs_all"], out["ag_all"], seen)
         high_state = high.observe(st.high, out["obs_all"], out["ag_all"], seen)
         tr, ok = segment_transitions(out, k_her, env, -(-T // H), to_action)
         hb = uof.insert_flat(st.high_buffer, tr, ok & jnp.tile(jnp.repeat(~faulted, T), 3),
                              cfg.buffer_capacity)
-
-        def low_step(s, k):
-            k1, k2 = jax.random.split(k)
-            b = replay.sample(lb, k1, cfg.batch_size, env.compute_reward, "future", cfg.her_k)
-            s, m = low.update(s, b, k2)
-            return s, m["loss"]
 
         def high_step(s, k):
             k1, k2 = jax.random.split(k)
@@ -209,9 +196,8 @@ def make_train(task: uof.OptionTask, low, high, cfg: HACConfig):
             s, m = high.update(s, jax.tree.map(lambda d: d[idx], hb.data), k2)
             return s, m["loss"]
 
-        l_new, l_loss = jax.lax.scan(low_step, low_state, jax.random.split(k_low, cfg.low_updates))
+        low_state, l_loss = uof.train_low(low, low_state, lb, k_low, cfg, env.compute_reward)
         h_new, h_loss = jax.lax.scan(high_step, high_state, jax.random.split(k_high, cfg.high_updates))
-        low_state = uof._where_tree(lb.cum_rows[-1] > 0, l_new, low_state)
         high_state = uof._where_tree(hb.n > 0, h_new, high_state)
         st = st.replace(low=low_state, high=high_state, low_buffer=lb, high_buffer=hb, key=key,
                         env_steps=st.env_steps + jnp.sum(length))

@@ -264,6 +264,34 @@ def insert_flat(buf: HighBuffer, tr, valid: jax.Array, capacity: int) -> HighBuf
     return HighBuffer(data, (buf.ptr + k) % capacity, jnp.minimum(buf.n + k, capacity))
 
 
+def store_low(low, low_state, buffer: replay.Buffer, out: dict):
+    """A rollout's low-level episodes into the buffer, one trajectory row per option (or
+    subgoal) segment, faulted episodes dropped; the normaliser sees the good ones. Returns
+    ``(low_state, buffer, faulted, length)``."""
+    E, T = out["new"].shape
+    faulted = jnp.any(out["fault"], axis=1)
+    length = jnp.where(faulted, 0, T).astype(jnp.int32)
+    start, end, goal, n_rows = jax.vmap(lambda n, g, l: segment_rows(n, g, l, T))(
+        out["new"], out["goal"], length)
+    buffer = replay.insert(buffer, replay.Episodes(
+        out["obs_all"], out["ag_all"], out["action"], length, jnp.zeros(E, bool),
+        start, end, goal, n_rows))
+    seen = jnp.broadcast_to(~faulted[:, None], out["ag_all"].shape[:2])
+    return low.observe(low_state, out["obs_all"], out["ag_all"], seen), buffer, faulted, length
+
+
+def train_low(low, low_state, buffer: replay.Buffer, key, cfg, compute_reward, enabled=True):
+    """``cfg.low_updates`` HER (``future``, within segments) gradient steps; the state is kept
+    where ``enabled`` is off or the buffer has no row yet. Returns ``(low_state, losses)``."""
+    def one(s, k):
+        k1, k2 = jax.random.split(k)
+        batch = replay.sample(buffer, k1, cfg.batch_size, compute_reward, "future", cfg.her_k)
+        s, m = low.update(s, batch, k2)
+        return s, m["loss"]
+    new, loss = jax.lax.scan(one, low_state, jax.random.split(key, cfg.low_updates))
+    return _where_tree(enabled & (buffer.cum_rows[-1] > 0), new, low_state), loss
+
+
 def _where_tree(mask, new, old):
     return jax.tree.map(lambda n, o: jnp.where(mask, n, o), new, old)
 
@@ -276,7 +304,6 @@ def make_train(task: OptionTask, low, high, cfg: UOFConfig):
     sep, O = cfg.separated, (task.num_outcomes if cfg.separated else 1)
     train_rollout = make_rollout(task, low, high, T, sep)
     test_rollout = make_rollout(task, low, high, cfg.test_steps, sep)
-    rows_fn = jax.vmap(lambda n, g, l: segment_rows(n, g, l, T))
     cap = cfg.buffer_capacity                 # transitions per high-level buffer
     G_H = 0 if sep else I                     # high-level goal input
     per_outcome = (lambda f: jax.vmap(f)) if sep else (lambda f: f)
@@ -305,14 +332,7 @@ def make_train(task: OptionTask, low, high, cfg: UOFConfig):
         explore_low = low.exploration(st.success, st.env_steps, st.hp.adaptive > 0.5)
         out = train_rollout(st.low, st.high, k_roll, demo, explore_low,
                             high.epsilon(st.episodes.astype(jnp.float32)))
-        faulted = jnp.any(out["fault"], axis=1)
-        length = jnp.where(faulted, 0, T).astype(jnp.int32)
-        start, end, goal, n_rows = rows_fn(out["new"], out["goal"], length)
-        low_buffer = replay.insert(st.low_buffer, replay.Episodes(
-            out["obs_all"], out["ag_all"], out["action"], length, jnp.zeros(E, bool),
-            start, end, goal, n_rows))
-        seen = jnp.broadcast_to(~faulted[:, None], out["ag_all"].shape[:2])
-        low_state = low.observe(st.low, out["obs_all"], out["ag_all"], seen)
+        low_state, low_buffer, faulted, length = store_low(low, st.low, st.low_buffer, out)
         g_h = jnp.broadcast_to(out["high_goal"][:, None], (E, T, I))[..., :G_H]
         flat = lambda x: x.reshape(E * T, *x.shape[2:])
         tr = giol.HighTransition(flat(out["obs"]), flat(g_h), flat(out["option"]),
@@ -329,13 +349,6 @@ def make_train(task: OptionTask, low, high, cfg: UOFConfig):
             high_buffer = insert_high(st.high_buffer, tr, ok.reshape(-1))
             high_state = high.observe(st.high, out["obs_all"][:, :T], g_h, ok)
 
-        def low_step(s, k):
-            k1, k2 = jax.random.split(k)
-            batch = replay.sample(low_buffer, k1, cfg.batch_size, env.compute_reward,
-                                  "future", cfg.her_k)
-            s, m = low.update(s, batch, k2)
-            return s, m["loss"]
-
         def high_steps(s, buf, key):
             def one(s, k):
                 idx = jax.random.randint(k, (cfg.batch_size,), 0, jnp.maximum(buf.n, 1))
@@ -344,11 +357,10 @@ def make_train(task: OptionTask, low, high, cfg: UOFConfig):
             s_new, loss = jax.lax.scan(one, s, jax.random.split(key, cfg.high_updates))
             return _where_tree((st.hp.train_high > 0.5) & (buf.n > 0), s_new, s), loss
 
-        low_new, low_loss = jax.lax.scan(low_step, low_state, jax.random.split(k_low, cfg.low_updates))
+        low_state, low_loss = train_low(low, low_state, low_buffer, k_low, cfg,
+                                        env.compute_reward, st.hp.train_low > 0.5)
         k_high = jax.random.split(k_high, O) if sep else k_high
         high_state, high_loss = per_outcome(high_steps)(high_state, high_buffer, k_high)
-        low_state = _where_tree((st.hp.train_low > 0.5) & (low_buffer.cum_rows[-1] > 0),
-                                low_new, low_state)
         st = st.replace(low=low_state, high=high_state, low_buffer=low_buffer,
                         high_buffer=high_buffer, key=key,
                         env_steps=st.env_steps + jnp.sum(length),

@@ -11,17 +11,15 @@ this file's budget: its pieces are tested here, the whole by the smoke run in
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 import pytest
-from mujoco import mjx
 
 import train
 from envs_mjx import hooks
-from envs_mjx.scene import FINGER_MAX
 from mjxa2 import cli_gam, gam_data, grasping
 
 ROOT = str(__import__("pathlib").Path(__file__).resolve().parents[1])
@@ -164,16 +162,8 @@ def test_record_keeps_held_stable_grasps_of_settled_scenes(tmp_path):
 
 
 # --- the real stability program on restart states ------------------------------------------------
-def c_grasp(s, qpos, tip):
-    """The open gripper at ``tip`` (top-down), fingers closed ``close_steps`` steps by MuJoCo C."""
-    m, d = s.mj_model, mujoco.MjData(s.mj_model)
-    q = np.array(qpos, np.float64)
-    g = s.gripper_qpos
-    q[g:g + 3], q[g + 3:g + 7], q[s.finger_qpos] = tip, UP, FINGER_MAX
-    d.qpos[:], d.mocap_pos[0], d.mocap_quat[0], d.ctrl[:] = q, tip, UP, 0.0
-    for _ in range(s.cfg.close_steps):
-        mujoco.mj_step(m, d)
-    return mjx.put_data(m, d)
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_hook_manip import c_grasp  # noqa: E402  (the open gripper closed by MuJoCo C)
 
 
 def test_stability_program_keeps_held_grasp_drops_miss():
