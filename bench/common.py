@@ -28,3 +28,9 @@ def timed_epochs(env, agent, cfg: loop.RunConfig, seeds: int, epochs: int = 1) -
     jax.block_until_ready(m)
     return {"state": ts, "metrics": m, "first_s": first, "wall_s": time.perf_counter() - t,
             "env_steps": int(np.sum(ts.env_steps)) - steps0}
+
+
+def card_name() -> str:
+    """The accelerator's name for result files (``cpu`` off the GPU)."""
+    dev = jax.devices()[0]
+    return dev.device_kind.replace(" ", "_") if dev.platform == "gpu" else "cpu"

@@ -146,7 +146,8 @@ def test_throughput_bench_runs(tmp_path):
 
 
 def test_mjx_benches_run(tmp_path):
-    """env_throughput on a tiny batch: the records it promises; train_throughput's input checks
+    """env_throughput on a tiny batch: the records it promises; train_throughput's and
+    gam_throughput's input checks
     (its whole-loop smoke run costs a minute of MJX compilation: run it by hand with --smoke;
     the A2 loop on an MJX task is compiled by test_render's trained run)."""
     r = subprocess.run([sys.executable, str(ROOT / "bench" / "env_throughput.py"), "--smoke",
@@ -155,6 +156,11 @@ def test_mjx_benches_run(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     for argv, match in ((["--task", "nope"], "valid: block_stack"), (["--agent", "dqn"], "valid: ddpg, sac")):
         r = subprocess.run([sys.executable, str(ROOT / "bench" / "train_throughput.py"), *argv],
+                           capture_output=True, text=True, cwd=ROOT, timeout=120)
+        assert r.returncode == 2 and match in r.stderr, r.stderr[-500:]
+    for argv, match in ((["--hooks", "5C"], "valid: 2C, 3C"), (["--scenes", "4,8", "--grasps", "8"],
+                                                             "as many values")):
+        r = subprocess.run([sys.executable, str(ROOT / "bench" / "gam_throughput.py"), *argv],
                            capture_output=True, text=True, cwd=ROOT, timeout=120)
         assert r.returncode == 2 and match in r.stderr, r.stderr[-500:]
     (env_file,) = tmp_path.glob("env_throughput_*.json")
