@@ -8,6 +8,9 @@ figure (mean ± std over seeds, thesis Fig. 4.9 style).
 ``python eval.py RUN --video`` (MJX tasks only) renders a few greedy test episodes of the run's
 trained policy (the first seed/member of its checkpoint) headless with MuJoCo and writes
 ``RUN/video.gif``, the desired block positions drawn as translucent boxes.
+
+``python eval.py GAM_RUN [...] --gam`` prints and draws thesis Fig. 6.6 / 6.7 from
+``train.py gam`` runs (:mod:`mjxa2.gam_report`).
 """
 
 from __future__ import annotations
@@ -226,6 +229,21 @@ def memory(args) -> int:
     return 0
 
 
+def gam(args) -> int:
+    from mjxa2 import gam_report
+    runs = [gam_report.load(Path(r)) for r in args.runs]
+    if not any(r["recorded"] or r["filter"] for r in runs):
+        fail("the GAM runs have no policy or filter results yet")
+    print(gam_report.fig_6_6_table(runs))
+    if any(r["filter"] for r in runs):
+        print()
+        print(gam_report.fig_6_7_table(runs))
+    figure = Path(args.figure or "gam.png")
+    gam_report.plot(runs, figure, args.title)
+    print(f"figure: {figure}")
+    return 0
+
+
 def main(argv=None) -> int:
     p = cli.Parser(prog="eval.py", description=__doc__,
                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -242,6 +260,8 @@ def main(argv=None) -> int:
     p.add_argument("--metric", default="success",
                    help="per-member metric to tabulate and draw (UOF: success = high level, "
                         "low_success = the option on demonstrated chains)")
+    p.add_argument("--gam", action="store_true",
+                   help="the runs are train.py gam runs: print and draw thesis Fig. 6.6 / 6.7")
     p.add_argument("--memory", action="store_true",
                    help="print parameter and replay bytes per level (thesis Table 5.3)")
     v = p.add_argument_group("video (MJX tasks)")
@@ -259,6 +279,8 @@ def main(argv=None) -> int:
     for r in args.runs:
         if not (Path(r) / io.CONFIG).exists():
             p.error(f"{r} is not a run directory (no {io.CONFIG})")
+    if args.gam:
+        return gam(args)
     if args.video:
         return video(args)
     if args.memory:

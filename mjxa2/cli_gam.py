@@ -61,6 +61,9 @@ def build_parser():
     p.add_argument("--stage", default="all", help=" | ".join(STAGES + ("all",)))
     p.add_argument("--out", default=None, help="run directory (required)")
     p.add_argument("--actions", default="cm", help="manipulation action set: cm | hm | slm")
+    p.add_argument("--data", default=None,
+                   help="a run directory whose recorded grasps to use (linked into --out; "
+                        "replaces the data stage: one data set, several action sets)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the data and GAP")
     # data
     p.add_argument("--grasps", type=int, default=250000,
@@ -151,10 +154,23 @@ def validate(args) -> dict:
         hidden[name] = h
     out = Path(args.out)
     stages = STAGES if args.stage == "all" else (args.stage,)
+    if args.data is not None:
+        data = Path(args.data)
+        if args.stage == "data":
+            fail("--data replaces the data stage; choose --stage policy, gap, filter or all")
+        if not (data / GRASPS).exists():
+            fail(f"--data {data} holds no {GRASPS}; run --stage data there first")
+        if (out / GRASPS).exists() and (out / GRASPS).resolve() != (data / GRASPS).resolve():
+            fail(f"{out / GRASPS} already exists and is not {data / GRASPS}")
+        stages = tuple(s for s in stages if s != "data")
+        src = json.loads((data / "config.json").read_text()) if (data / "config.json").exists() \
+            else {}
+        if src.get("hooks", args.hooks) != args.hooks:
+            fail(f"--data {data} holds a {src['hooks']} data set, not {args.hooks}")
     if stages[0] == "data" and (out / GRASPS).exists():
         fail(f"{out / GRASPS} already exists; choose another --out or run a later --stage")
     for f in NEEDS[stages[0]]:
-        if not (out / f).exists():
+        if not (out / f).exists() and not (f == GRASPS and args.data is not None):
             fail(f"--stage {stages[0]} needs {out / f}; run the earlier stages first")
     if stages[0] != "data":
         old = json.loads((out / "config.json").read_text()) if (out / "config.json").exists() \
@@ -162,7 +178,7 @@ def validate(args) -> dict:
         if old.get("hooks", args.hooks) != args.hooks:
             fail(f"{out} holds a {old['hooks']} run, not {args.hooks}")
     return {"hooks": args.hooks, "stages": list(stages), "actions": args.actions,
-            "seed": args.seed,
+            "seed": args.seed, "data": None if args.data is None else str(Path(args.data)),
             "record": {"chunk": args.chunk, "stab_chunk": args.stab_chunk,
                        "settle_steps": args.settle_steps, "close_steps": args.close_steps,
                        "move_steps": args.move_steps,
@@ -205,6 +221,8 @@ def _save_config(out: Path, config: dict, stage: str) -> None:
     path = out / "config.json"
     old = json.loads(path.read_text()) if path.exists() else {}
     old["hooks"] = config["hooks"]
+    if config.get("data"):
+        old["data"] = config["data"]
     old[stage] = config["record"] | {"scenes": config["scenes"], "grasps": config["grasps"],
                                      "seed": config["seed"]} \
         if stage == "data" else config[stage]
@@ -288,8 +306,10 @@ def stage_policy(out: Path, config: dict, log) -> dict:
     t0 = time.time()
     if manip.num_actions == 0:                              # SLM: the lift alone
         (out / POLICY).write_bytes(b"")
-        _update_json(out / METRICS, "policy", {"actions": "slm", "trained": False})
-        return {"actions": "slm", "trained": False}
+        result = {"actions": "slm", "trained": False,
+                  "recorded": _evaluate(config, manip, arrays, None, None, log)}
+        _update_json(out / METRICS, "policy", result)
+        return result
     if len(arrays["hook"]) == 0:
         fail(f"{out / GRASPS} holds no grasp to train on")
     grasps = gam_data.restart_grasps(arrays)
@@ -317,9 +337,41 @@ def stage_policy(out: Path, config: dict, log) -> dict:
     (out / POLICY).write_bytes(serialization.to_bytes(jax.device_get(ts.agent)))
     result = {"actions": pcfg["actions"], "trained": True, "epochs": n_epochs,
               "env_steps": np.asarray(ts.env_steps), "updates": np.asarray(ts.agent.updates),
-              "final": {k: v for k, v in m.items()}, "wall_s": round(time.time() - t0, 2)}
+              "final": {k: v for k, v in m.items()}, "wall_train_s": round(time.time() - t0, 2),
+              "recorded": _evaluate(config, manip, arrays, agent, ts.agent, log)}
+    result["wall_s"] = round(time.time() - t0, 2)
     _update_json(out / METRICS, "policy", result)
     return result
+
+
+def _evaluate(config: dict, manip, arrays: dict, agent, states, log) -> dict:
+    """Thesis Fig. 6.6's numbers: each seed's greedy policy (SLM: the lift alone) run once from
+    every recorded grasp → per-seed separation (success) rate, drop rate and mean movement of
+    the other hooks (m)."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from mjxa2 import gam, gam_data
+    t = time.time()
+    task = gam_data.FromRestart(manip)
+    grasps = gam_data.restart_grasps(arrays)
+    batch = min(config["gap"]["label_batch"], len(arrays["hook"]))
+    if agent is None:
+        run = jax.jit(lambda g: task.label_grasps(lambda obs: jnp.zeros((), jnp.int32), g, batch))
+        labels = [run(grasps)]
+    else:
+        run = jax.jit(lambda st, g: task.label_grasps(gam.greedy_policy(agent, st), g, batch))
+        n = jax.tree.leaves(states)[0].shape[0]
+        labels = [run(jax.tree.map(lambda x: x[i], states), grasps) for i in range(n)]
+    res = {k: [float(np.mean(np.asarray(getattr(lab, k)))) for lab in labels]
+           for k in ("separated", "dropped", "movement")}
+    res["grasps"] = int(len(arrays["hook"]))
+    res["wall_s"] = round(time.time() - t, 2)
+    log(f"greedy {manip.cfg.action_set} on {res['grasps']} recorded grasps: separated "
+        f"{np.mean(res['separated']):.3f}, dropped {np.mean(res['dropped']):.3f}, movement "
+        f"{np.mean(res['movement']):.4f} m")
+    return res
 
 
 def _load_policy(out: Path, manip, pcfg: dict):
@@ -426,6 +478,8 @@ def main(argv=None) -> int:
     config = validate(args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if config["data"] is not None and not (out / GRASPS).exists():
+        (out / GRASPS).symlink_to((Path(config["data"]) / GRASPS).resolve())
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(".jax_cache").resolve()))
     import jax
     jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])

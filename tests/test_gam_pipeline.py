@@ -53,6 +53,49 @@ def test_bad_input_exits_2_with_one_line(capsys, tmp_path, args, message):
     assert not (tmp_path / "run").exists()               # nothing written, nothing compiled
 
 
+def test_data_option_is_checked(capsys, tmp_path):
+    code, err = run_cli(capsys, "--out", str(tmp_path / "run"), "--data", str(tmp_path / "none"))
+    assert code == 2 and "holds no grasps.npz" in err
+    code, err = run_cli(capsys, "--out", str(tmp_path / "run"), "--data", str(tmp_path),
+                        "--stage", "data")
+    assert code == 2 and "replaces the data stage" in err
+    (tmp_path / cli_gam.GRASPS).write_bytes(b"")
+    (tmp_path / "config.json").write_text(json.dumps({"hooks": "3C"}))
+    code, err = run_cli(capsys, "--out", str(tmp_path / "run"), "--data", str(tmp_path),
+                        "--hooks", "2C")
+    assert code == 2 and "holds a 3C data set, not 2C" in err
+    assert not (tmp_path / "run").exists()
+
+
+def test_eval_gam_tables(tmp_path, capsys):
+    """``eval.py --gam``: Fig. 6.6 rows (mean ± std over seeds) and Fig. 6.7 from metrics.json."""
+    import eval as eval_cli
+    runs = []
+    for acts, sep in (("slm", [0.4]), ("cm", [0.9, 0.7])):
+        run = tmp_path / f"2C-{acts}"
+        run.mkdir()
+        (run / "config.json").write_text(json.dumps({"hooks": "2C", "policy": {"actions": acts}}))
+        metrics = {"policy": {"actions": acts, "recorded": {
+            "separated": sep, "dropped": [0.1] * len(sep), "movement": [0.02] * len(sep),
+            "grasps": 50}}}
+        if acts == "cm":
+            rates = {"separated": 0.8, "dropped": 0.05, "movement": 0.01}
+            metrics["filter"] = {"grasps": 10, "y1_min": 0.5, "y3_max": 0.01, "all": rates,
+                                 "I": {"kept": 6, "discarded": 0.4, **rates},
+                                 "II": {"kept": 0, "discarded": 1.0, "separated": None,
+                                        "dropped": None, "movement": None},
+                                 "III": {"kept": 5, "discarded": 0.5, **rates}}
+        (run / "metrics.json").write_text(json.dumps(metrics))
+        runs.append(str(run))
+    fig = tmp_path / "gam.png"
+    assert eval_cli.main([*runs, "--gam", "--figure", str(fig)]) == 0
+    out = capsys.readouterr().out
+    assert "0.800 ± 0.100" in out and "0.400" in out            # CM over 2 seeds, SLM over 1
+    assert out.index("SLM") < out.index("CM ")                  # action sets in thesis order
+    assert "Fig. 6.7" in out and "1.000" in out and "—" in out  # II kept nothing
+    assert fig.stat().st_size > 0
+
+
 def test_stage_inputs_and_outputs_are_checked(capsys, tmp_path):
     code, err = run_cli(capsys, "--stage", "data")
     assert code == 2 and "--out DIR is required" in err

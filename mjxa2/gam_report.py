@@ -1,0 +1,122 @@
+"""Thesis Fig. 6.6 and 6.7 from ``train.py gam`` run directories (``eval.py --gam RUN ...``).
+
+* Fig. 6.6 — per task variation (hooks) and action set (SLM / HM / CM): separation success
+  rate, drop rate and mean movement of the non-grasped hooks over the recorded grasps, the
+  greedy policy run once from each (``metrics.json`` → ``policy.recorded``, mean ± std over the
+  DQN seeds; a run from before that record falls back on the GAP labels' rates, first seed).
+* Fig. 6.7 — CM with MAGF strategies I, II, III on the held-out grasps (``metrics.json`` →
+  ``filter``): the same three rates on the kept grasps and the share discarded.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+ORDER = {"slm": 0, "hm": 1, "cm": 2}
+HOOKS_ORDER = {"2C": 0, "3C": 1, "4C": 2, "3C+": 3, "3S": 4}
+STRATEGIES = ("all", "I", "II", "III")
+
+
+def load(run: Path) -> dict:
+    """``{hooks, actions, name, recorded | None, filter | None}`` of one GAM run directory."""
+    config = json.loads((run / "config.json").read_text())
+    path = run / "metrics.json"
+    metrics = json.loads(path.read_text()) if path.exists() else {}
+    policy = metrics.get("policy", {})
+    actions = policy.get("actions") or config.get("policy", {}).get("actions", "cm")
+    rec = policy.get("recorded")
+    if rec is None and "gap" in metrics:                     # older runs: the first seed's labels
+        lr = metrics["gap"]["label_rate"]
+        rec = {k: [lr[k]] for k in ("separated", "dropped", "movement")}
+        rec["grasps"] = metrics["gap"]["grasps"]
+    return {"hooks": config["hooks"], "actions": actions, "name": run.name, "recorded": rec,
+            "filter": metrics.get("filter")}
+
+
+def _ms(values) -> str:
+    v = np.asarray(values, float)
+    return f"{v.mean():.3f} ± {v.std():.3f}" if len(v) > 1 else f"{v.mean():.3f}"
+
+
+def fig_6_6_table(runs: list[dict]) -> str:
+    rows = sorted((r for r in runs if r["recorded"]),
+                  key=lambda r: (HOOKS_ORDER.get(r["hooks"], 9), ORDER.get(r["actions"], 9)))
+    head = f"{'run':28s} {'hooks':5s} {'actions':7s} {'grasps':>7s} {'seeds':>5s} " \
+           f"{'success':>15s} {'dropped':>15s} {'movement (m)':>15s}"
+    lines = ["Fig. 6.6 — greedy policy on the recorded grasps", head, "-" * len(head)]
+    for r in rows:
+        rec = r["recorded"]
+        lines.append(f"{r['name'][:28]:28s} {r['hooks']:5s} {r['actions'].upper():7s} "
+                     f"{rec['grasps']:7d} {len(rec['separated']):5d} {_ms(rec['separated']):>15s} "
+                     f"{_ms(rec['dropped']):>15s} {_ms(rec['movement']):>15s}")
+    return "\n".join(lines)
+
+
+def fig_6_7_table(runs: list[dict]) -> str:
+    head = f"{'run':28s} {'hooks':5s} {'filter':6s} {'kept':>6s} {'discarded':>9s} " \
+           f"{'success':>8s} {'dropped':>8s} {'movement':>9s}"
+    lines = ["Fig. 6.7 — MAGF on the held-out grasps", head, "-" * len(head)]
+    f = lambda x, w, p: f"{x:{w}.{p}f}" if x is not None else f"{'—':>{w}s}"
+    for r in sorted((r for r in runs if r["filter"]), key=lambda r: HOOKS_ORDER.get(r["hooks"], 9)):
+        flt = r["filter"]
+        for s in STRATEGIES:
+            e = flt[s]
+            kept = e.get("kept", flt["grasps"])
+            lines.append(f"{r['name'][:28]:28s} {r['hooks']:5s} {s:6s} {kept:6d} "
+                         f"{f(e.get('discarded', 0.0), 9, 3)} {f(e['separated'], 8, 3)} "
+                         f"{f(e['dropped'], 8, 3)} {f(e['movement'], 9, 4)}")
+        lines.append(f"{'':28s} thresholds: separation ≥ {flt['y1_min']}, movement ≤ "
+                     f"{flt['y3_max']} m")
+    return "\n".join(lines)
+
+
+def plot(runs: list[dict], path: Path, title: str | None = None) -> None:
+    """Fig. 6.6 (three bar panels: success, drop, movement per hooks × action set) and, where
+    filter results exist, Fig. 6.7 (success and discarded share per strategy)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rec = [r for r in runs if r["recorded"]]
+    flt = [r for r in runs if r["filter"]]
+    hooks = sorted({r["hooks"] for r in rec + flt}, key=lambda h: HOOKS_ORDER.get(h, 9))
+    acts = sorted({r["actions"] for r in rec}, key=lambda a: ORDER.get(a, 9))
+    n_panels = 3 + (2 if flt else 0)
+    fig, axes = plt.subplots(1, n_panels, figsize=(3.4 * n_panels, 3.2), squeeze=False)
+    axes = axes[0]
+    x = np.arange(len(hooks))
+    w = 0.8 / max(1, len(acts))
+    for ax, key, label in zip(axes, ("separated", "dropped", "movement"),
+                              ("success rate", "drop rate", "movement of others (m)")):
+        for j, a in enumerate(acts):
+            for i, h in enumerate(hooks):
+                r = [r for r in rec if r["hooks"] == h and r["actions"] == a]
+                if r:
+                    v = np.asarray(r[0]["recorded"][key], float)
+                    ax.bar(x[i] + (j - (len(acts) - 1) / 2) * w, v.mean(), w, yerr=v.std(),
+                           color=f"C{ORDER.get(a, j)}", label=a.upper() if i == 0 else None)
+        ax.set_xticks(x, hooks)
+        ax.set_title(label, fontsize=9)
+    axes[0].legend(fontsize=8)
+    if flt:
+        w = 0.8 / len(STRATEGIES)
+        for k, (ax, key, label) in enumerate(zip(axes[3:], ("separated", "discarded"),
+                                                 ("CM + MAGF: success", "share discarded"))):
+            for j, s in enumerate(STRATEGIES):
+                for i, h in enumerate(hooks):
+                    r = [r for r in flt if r["hooks"] == h]
+                    if r:
+                        v = r[0]["filter"][s].get(key, 0.0)
+                        ax.bar(x[i] + (j - 1.5) * w, np.nan if v is None else v, w,
+                               color=f"C{j + 3}", label=s if i == 0 else None)
+            ax.set_xticks(x, hooks)
+            ax.set_title(label, fontsize=9)
+        axes[3].legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
