@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# One ≤ 10-minute GPU call of a side-by-side run script (SCRIPT: bench/fig4_9_manipulation.sh,
+# bench/ablations.sh, …): optionally the mjx.step latency probe first (PROBE=1: default solver
+# vs 2 or 1 iterations at 240 envs, the batch of a 15-member program), then the script's runs
+# continued for RUN_S seconds (runs with checkpoints resume on the next call on a warm machine),
+# then configs, metrics, logs and a GPU utilisation trace copied to $OUT.
+#   OUT=$OUT PROBE=1 RUN_S=400 SCRIPT=bench/ablations.sh ABL="…" bash bench/gpu_runs_call.sh
+set -uo pipefail
+OUT=${OUT:-/tmp/out}
+SCRIPT=${SCRIPT:-bench/fig4_9_manipulation.sh}
+RUNS=${RUNS:-runs/$(basename "$SCRIPT" .sh)}
+nvidia-smi --query-gpu=name,driver_version --format=csv,noheader | tee "$OUT/card.txt"
+if [[ ${PROBE:-0} == 1 ]]; then
+  for v in "baseline|" "iter2_ls4|--iterations 2 --ls-iterations 4" "iter1_ls4|--iterations 1 --ls-iterations 4"; do
+    timeout 80 python bench/mjx_latency.py --batch "${PROBE_BATCH:-240}" --steps 20 --label "${v%%|*}" \
+      ${v#*|} 2>>"$OUT/probe_stderr.txt" | tee -a "$OUT/mjx_latency.jsonl"
+  done
+fi
+nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv -l 20 > "$OUT/smi.csv" &
+smi=$!
+TIMEOUT=${RUN_S:-400} bash "$SCRIPT" "$RUNS"
+kill $smi
+for d in "$RUNS"/*/; do
+  name=$(basename "$d"); mkdir -p "$OUT/$name"
+  cp "$d"/config.json "$d"/metrics.jsonl "$OUT/$name/" 2>/dev/null
+done
+cp "$RUNS"/*.log "$OUT/" 2>/dev/null
+for f in "$RUNS"/*.log; do echo "$f"; tail -n 2 "$f"; done
