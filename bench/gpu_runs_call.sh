@@ -3,7 +3,7 @@
 # bench/ablations.sh, …): optionally the mjx.step latency probe first (PROBE=1: default solver
 # vs 2 or 1 iterations at 240 envs, the batch of a 15-member program), then the script's runs
 # continued for RUN_S seconds (runs with checkpoints resume on the next call on a warm machine),
-# then configs, metrics, logs and a GPU utilisation trace copied to $OUT.
+# then configs, metrics and logs (one archive, runs.tgz) and a GPU utilisation trace to $OUT.
 #   OUT=$OUT PROBE=1 RUN_S=400 SCRIPT=bench/ablations.sh ABL="…" bash bench/gpu_runs_call.sh
 set -uo pipefail
 OUT=${OUT:-/tmp/out}
@@ -20,9 +20,6 @@ nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv -l 20 
 smi=$!
 TIMEOUT=${RUN_S:-400} bash "$SCRIPT" "$RUNS"
 kill $smi
-for d in "$RUNS"/*/; do
-  name=$(basename "$d"); mkdir -p "$OUT/$name"
-  cp "$d"/config.json "$d"/metrics.jsonl "$OUT/$name/" 2>/dev/null
-done
-cp "$RUNS"/*.log "$OUT/" 2>/dev/null
+# $OUT returns at most 8 files: the runs' configs, metrics and logs travel as one archive
+tar czf "$OUT/runs.tgz" --exclude='*.msgpack*' --exclude='*.npz' "$RUNS"
 for f in "$RUNS"/*.log; do echo "$f"; tail -n 2 "$f"; done
