@@ -9,14 +9,18 @@ the GAM pipeline of thesis ch. 6 (Algorithm 3), one stage at a time or all four 
   (:meth:`envs_mjx.hook_manip.HookManip.label_grasps`) → ``labels.npz``; GAP
   (:func:`mjxa2.gap.train`) fitted on the grasps of ``1 − --test-split`` of the scenes →
   ``gap.msgpack``; held-out AUCs of the separation / drop heads and the movement MAE;
+* ``evaluate`` (not part of ``all``): the trained policy's seeds run again from every recorded
+  grasp (the Fig. 6.6 numbers the policy stage records; for policies trained before it did);
 * ``filter``: Algorithm 3 on the held-out grasps: MAGF strategies I, II, III
   (:func:`mjxa2.gap.keep`, ``--y1-min``, ``--y3-max``) and the policy's separation / drop /
   movement on the kept grasps against all of them, and the share discarded.
 
-Every stage adds its section to ``metrics.json`` and its settings to ``config.json`` in
-``--out``. Defaults are the thesis scale (250000 recorded grasps, from at most 40000 scenes; DQN
-2e6 env steps; GAP 10000 steps); every number can be lowered for a
-smoke run. Bad input exits with code 2 and one line, before any compilation.
+``--data DIR`` takes DIR's recorded grasps (linked) in place of the data stage, so that SLM, HM
+and CM are trained and compared on one data set (``bench/gam_tables.sh``; ``eval.py --gam``
+prints and draws Fig. 6.6 / 6.7). Every stage adds its section to ``metrics.json`` and its
+settings to ``config.json`` in ``--out``. Defaults are the thesis scale (250000 recorded grasps,
+from at most 40000 scenes; DQN 2e6 env steps; GAP 10000 steps); every number can be lowered for
+a smoke run. Bad input exits with code 2 and one line, before any compilation.
 
 CPU smoke run (2C, 8 scenes; about 3 minutes cold on 2 cores, most of it compiling)::
 
@@ -40,10 +44,12 @@ from mjxa2 import cli
 
 HOOKS = ("2C", "3C", "4C", "3C+", "3S")         # envs_mjx.hooks.TASKS (tested to agree)
 STAGES = ("data", "policy", "gap", "filter")
+EXTRA_STAGES = ("evaluate",)                    # not part of "all"
 ACTIONS = ("cm", "hm", "slm")
 GRASPS, POLICY, LABELS, GAP, METRICS = ("grasps.npz", "policy.msgpack", "labels.npz",
                                         "gap.msgpack", "metrics.json")
-NEEDS = {"data": (), "policy": (GRASPS,), "gap": (GRASPS, POLICY), "filter": (GRASPS, LABELS, GAP)}
+NEEDS = {"data": (), "policy": (GRASPS,), "gap": (GRASPS, POLICY), "filter": (GRASPS, LABELS, GAP),
+         "evaluate": (GRASPS, POLICY)}
 
 
 def fail(message: str):
@@ -58,7 +64,7 @@ def build_parser():
     p = cli.Parser(prog="train.py gam", description=__doc__,
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--hooks", default="3C", help=" | ".join(HOOKS))
-    p.add_argument("--stage", default="all", help=" | ".join(STAGES + ("all",)))
+    p.add_argument("--stage", default="all", help=" | ".join(STAGES + ("all",) + EXTRA_STAGES))
     p.add_argument("--out", default=None, help="run directory (required)")
     p.add_argument("--actions", default="cm", help="manipulation action set: cm | hm | slm")
     p.add_argument("--data", default=None,
@@ -110,8 +116,9 @@ def build_parser():
 def validate(args) -> dict:
     if args.hooks not in HOOKS:
         fail(f"unknown --hooks {args.hooks!r}; valid: {', '.join(HOOKS)}")
-    if args.stage not in STAGES + ("all",):
-        fail(f"unknown --stage {args.stage!r}; valid: {', '.join(STAGES + ('all',))}")
+    if args.stage not in STAGES + ("all",) + EXTRA_STAGES:
+        fail(f"unknown --stage {args.stage!r}; valid: "
+             f"{', '.join(STAGES + ('all',) + EXTRA_STAGES)}")
     if args.actions not in ACTIONS:
         fail(f"unknown --actions {args.actions!r}; valid: {', '.join(ACTIONS)}")
     if args.out is None:
@@ -223,9 +230,11 @@ def _save_config(out: Path, config: dict, stage: str) -> None:
     old["hooks"] = config["hooks"]
     if config.get("data"):
         old["data"] = config["data"]
-    old[stage] = config["record"] | {"scenes": config["scenes"], "grasps": config["grasps"],
-                                     "seed": config["seed"]} \
-        if stage == "data" else config[stage]
+    if stage == "data":
+        old[stage] = config["record"] | {"scenes": config["scenes"], "grasps": config["grasps"],
+                                         "seed": config["seed"]}
+    elif stage in STAGES:                       # evaluate uses the saved policy settings
+        old[stage] = config[stage]
     from mjxa2 import io
     path.write_text(json.dumps(io.to_jsonable(old), indent=2) + "\n")
 
@@ -374,6 +383,26 @@ def _evaluate(config: dict, manip, arrays: dict, agent, states, log) -> dict:
     return res
 
 
+def stage_evaluate(out: Path, config: dict, log) -> dict:
+    """The trained policy's seeds (or SLM) evaluated again on the recorded grasps (Fig. 6.6):
+    for a policy trained before the policy stage recorded it."""
+    import jax
+    from flax import serialization
+    old = json.loads((out / "config.json").read_text())
+    pcfg = old.get("policy", config["policy"])
+    _, manip, arrays, _ = _task(out, pcfg["actions"])
+    agent = states = None
+    if manip.num_actions:
+        agent = _agent(manip, pcfg)
+        template = jax.eval_shape(jax.vmap(agent.init),
+                                  jax.random.split(jax.random.PRNGKey(0), pcfg["seeds"]))
+        states = serialization.from_bytes(template, (out / POLICY).read_bytes())
+    rec = _evaluate(config, manip, arrays, agent, states, log)
+    metrics = json.loads((out / METRICS).read_text()) if (out / METRICS).exists() else {}
+    _update_json(out / METRICS, "policy", {**metrics.get("policy", {}), "recorded": rec})
+    return rec
+
+
 def _load_policy(out: Path, manip, pcfg: dict):
     """``obs → action`` of the first seed's greedy policy (SLM: a constant)."""
     import jax
@@ -484,7 +513,8 @@ def main(argv=None) -> int:
     import jax
     jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
     log = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
-    run = {"data": stage_data, "policy": stage_policy, "gap": stage_gap, "filter": stage_filter}
+    run = {"data": stage_data, "policy": stage_policy, "gap": stage_gap, "filter": stage_filter,
+           "evaluate": stage_evaluate}
     print(f"mjxa2 gam: {config['hooks']}, stages {', '.join(config['stages'])} → {out}")
     for stage in config["stages"]:
         t = time.time()
