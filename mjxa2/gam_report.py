@@ -73,9 +73,29 @@ def fig_6_7_table(runs: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _bars(ax, hooks, groups, value, title):
+    """Grouped bars: one group per hooks, one bar per ``groups`` entry ``(label, colour, fn)``,
+    ``fn(hooks) → values`` (mean and std drawn; None or empty: no bar)."""
+    x = np.arange(len(hooks))
+    w = 0.8 / max(1, len(groups))
+    for j, (label, colour, fn) in enumerate(groups):
+        for i, h in enumerate(hooks):
+            v = fn(h)
+            if v is None or (hasattr(v, "__len__") and len(v) == 0):
+                continue
+            v = np.atleast_1d(np.asarray(v, float))
+            ax.bar(x[i] + (j - (len(groups) - 1) / 2) * w, v.mean(), w,
+                   yerr=v.std() if len(v) > 1 else None, color=colour,
+                   label=label if i == 0 or not ax.get_legend_handles_labels()[1].count(label)
+                   else None)
+    ax.set_xticks(x, hooks)
+    ax.set_title(title, fontsize=9)
+
+
 def plot(runs: list[dict], path: Path, title: str | None = None) -> None:
-    """Fig. 6.6 (three bar panels: success, drop, movement per hooks × action set) and, where
-    filter results exist, Fig. 6.7 (success and discarded share per strategy)."""
+    """Row 1, Fig. 6.6: success, drop rate and movement per hooks × action set. Row 2 (where
+    filter results exist), Fig. 6.7: CM on all held-out grasps and with MAGF I / II / III —
+    success, drop rate, movement and the share discarded."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -84,37 +104,32 @@ def plot(runs: list[dict], path: Path, title: str | None = None) -> None:
     flt = [r for r in runs if r["filter"]]
     hooks = sorted({r["hooks"] for r in rec + flt}, key=lambda h: HOOKS_ORDER.get(h, 9))
     acts = sorted({r["actions"] for r in rec}, key=lambda a: ORDER.get(a, 9))
-    n_panels = 3 + (2 if flt else 0)
-    fig, axes = plt.subplots(1, n_panels, figsize=(3.4 * n_panels, 3.2), squeeze=False)
-    axes = axes[0]
-    x = np.arange(len(hooks))
-    w = 0.8 / max(1, len(acts))
-    for ax, key, label in zip(axes, ("separated", "dropped", "movement"),
-                              ("success rate", "drop rate", "movement of others (m)")):
-        for j, a in enumerate(acts):
-            for i, h in enumerate(hooks):
-                r = [r for r in rec if r["hooks"] == h and r["actions"] == a]
-                if r:
-                    v = np.asarray(r[0]["recorded"][key], float)
-                    ax.bar(x[i] + (j - (len(acts) - 1) / 2) * w, v.mean(), w, yerr=v.std(),
-                           color=f"C{ORDER.get(a, j)}", label=a.upper() if i == 0 else None)
-        ax.set_xticks(x, hooks)
-        ax.set_title(label, fontsize=9)
-    axes[0].legend(fontsize=8)
+    rows = 2 if flt else 1
+    fig, axes = plt.subplots(rows, 4, figsize=(13, 3.1 * rows), squeeze=False)
+
+    def recorded(a, key):
+        return lambda h: next((r["recorded"][key] for r in rec
+                               if r["hooks"] == h and r["actions"] == a), None)
+
+    groups = lambda key: [(a.upper(), f"C{ORDER.get(a, 0)}", recorded(a, key)) for a in acts]
+    for ax, key, label in zip(axes[0], ("separated", "dropped", "movement"),
+                              ("success rate", "drop rate", "movement of the others (m)")):
+        _bars(ax, hooks, groups(key), key, label)
+    axes[0][3].axis("off")
+    axes[0][3].legend(*axes[0][0].get_legend_handles_labels(), loc="center left", fontsize=9,
+                      title="Fig. 6.6: greedy policies\non the recorded grasps",
+                      title_fontsize=9)
     if flt:
-        w = 0.8 / len(STRATEGIES)
-        for k, (ax, key, label) in enumerate(zip(axes[3:], ("separated", "discarded"),
-                                                 ("CM + MAGF: success", "share discarded"))):
-            for j, s in enumerate(STRATEGIES):
-                for i, h in enumerate(hooks):
-                    r = [r for r in flt if r["hooks"] == h]
-                    if r:
-                        v = r[0]["filter"][s].get(key, 0.0)
-                        ax.bar(x[i] + (j - 1.5) * w, np.nan if v is None else v, w,
-                               color=f"C{j + 3}", label=s if i == 0 else None)
-            ax.set_xticks(x, hooks)
-            ax.set_title(label, fontsize=9)
-        axes[3].legend(fontsize=8)
+        def filtered(s, key):
+            return lambda h: next((r["filter"][s].get(key, 0.0) for r in flt
+                                   if r["hooks"] == h), None)
+        for ax, key, label in zip(axes[1], ("separated", "dropped", "movement", "discarded"),
+                                  ("CM + MAGF: success", "drop rate", "movement (m)",
+                                   "share discarded")):
+            _bars(ax, hooks, [("CM" if s == "all" else f"CM+{s}", f"C{j + 3}", filtered(s, key))
+                              for j, s in enumerate(STRATEGIES)], key, label)
+        axes[1][0].set_ylim(top=axes[1][0].get_ylim()[1] * 1.35)
+        axes[1][0].legend(fontsize=8, ncol=2, loc="upper center")
     if title:
         fig.suptitle(title)
     fig.tight_layout()
