@@ -73,7 +73,7 @@ def fig_6_7_table(runs: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def _bars(ax, hooks, groups, value, title):
+def _bars(ax, hooks, groups, title):
     """Grouped bars: one group per hooks, one bar per ``groups`` entry ``(label, colour, fn)``,
     ``fn(hooks) → values`` (mean and std drawn; None or empty: no bar)."""
     x = np.arange(len(hooks))
@@ -81,13 +81,12 @@ def _bars(ax, hooks, groups, value, title):
     for j, (label, colour, fn) in enumerate(groups):
         for i, h in enumerate(hooks):
             v = fn(h)
-            if v is None or (hasattr(v, "__len__") and len(v) == 0):
+            if v is None:
                 continue
             v = np.atleast_1d(np.asarray(v, float))
             ax.bar(x[i] + (j - (len(groups) - 1) / 2) * w, v.mean(), w,
-                   yerr=v.std() if len(v) > 1 else None, color=colour,
-                   label=label if i == 0 or not ax.get_legend_handles_labels()[1].count(label)
-                   else None)
+                   yerr=v.std() if len(v) > 1 else None, color=colour, label=label)
+            label = None                                    # one legend entry per group
     ax.set_xticks(x, hooks)
     ax.set_title(title, fontsize=9)
 
@@ -114,7 +113,7 @@ def plot(runs: list[dict], path: Path, title: str | None = None) -> None:
     groups = lambda key: [(a.upper(), f"C{ORDER.get(a, 0)}", recorded(a, key)) for a in acts]
     for ax, key, label in zip(axes[0], ("separated", "dropped", "movement"),
                               ("success rate", "drop rate", "movement of the others (m)")):
-        _bars(ax, hooks, groups(key), key, label)
+        _bars(ax, hooks, groups(key), label)
     axes[0][3].axis("off")
     axes[0][3].legend(*axes[0][0].get_legend_handles_labels(), loc="center left", fontsize=9,
                       title="Fig. 6.6: greedy policies\non the recorded grasps",
@@ -127,7 +126,7 @@ def plot(runs: list[dict], path: Path, title: str | None = None) -> None:
                                   ("CM + MAGF: success", "drop rate", "movement (m)",
                                    "share discarded")):
             _bars(ax, hooks, [("CM" if s == "all" else f"CM+{s}", f"C{j + 3}", filtered(s, key))
-                              for j, s in enumerate(STRATEGIES)], key, label)
+                              for j, s in enumerate(STRATEGIES)], label)
         axes[1][0].set_ylim(top=axes[1][0].get_ylim()[1] * 1.35)
         axes[1][0].legend(fontsize=8, ncol=2, loc="upper center")
     if title:
