@@ -6,6 +6,9 @@
 #   3. the whole A2-SAC loop on BlockStack for 1, 8, 32, 64 seeds.
 # Usage (device): OUT=$OUT bash bench/gpu_call.sh
 set -uo pipefail
+# a retry on the same warm machine loads the benches' compiled programs instead of compiling
+# them again (train.py does this by itself); a bench's compile time then shows the load
+export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/.jax_cache}
 OUT=${OUT:-bench/results}
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader | tee "$OUT/card.txt"
 CB="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL --xla_gpu_graph_min_graph_size=1"

@@ -6,6 +6,9 @@
 # then configs, metrics and logs (one archive, runs.tgz) and a GPU utilisation trace to $OUT.
 #   OUT=$OUT PROBE=1 RUN_S=400 SCRIPT=bench/ablations.sh ABL="…" bash bench/gpu_runs_call.sh
 set -uo pipefail
+# a retry on the same warm machine loads the benches' compiled programs instead of compiling
+# them again (train.py does this by itself); a bench's compile time then shows the load
+export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/.jax_cache}
 OUT=${OUT:-/tmp/out}
 SCRIPT=${SCRIPT:-bench/fig4_9_manipulation.sh}
 RUNS=${RUNS:-runs/$(basename "$SCRIPT" .sh)}
