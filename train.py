@@ -215,25 +215,33 @@ def main(argv=None) -> int:
     t0 = time.time()
     bar = tqdm(range(start_epoch, config["epochs"]), initial=start_epoch, total=config["epochs"],
                desc="epochs", disable=args.quiet, dynamic_ncols=True)
-    for epoch in bar:
-        state, m = train_epoch(state)
-        m = jax.device_get(m)
-        succ = np.asarray(m["success"])
-        row = {"epoch": epoch + 1, "env_steps": int(np.mean(m["env_steps"])),
-               "wall_s": round(time.time() - t0, 2), "success": succ,
-               **{k: v for k, v in m.items() if k not in ("success", "env_steps")}}
-        io.append_metrics(out, row)
-        line = (f"epoch {epoch + 1:3d}  success {succ.mean():.3f} ± {succ.std():.3f}  "
-                f"per member {[round(float(x), 2) for x in succ]}")
-        if "cap" in m:
-            line += f"  cap {np.mean(m['cap']):.2f}"
-        faults = int(np.sum(m.get("physics_faults", 0)) + np.sum(m.get("eval_physics_faults", 0)))
-        if faults:
-            line += f"  physics faults {faults} (episodes dropped)"
-        tqdm.write(line)
-        every = config["checkpoint_every"]
-        if every and ((epoch + 1) % every == 0 or epoch + 1 == config["epochs"]):
-            io.save_checkpoint(out, state)
+    stop = cli.StopAtEpochEnd(say=tqdm.write)
+    with stop:
+        for epoch in bar:
+            state, m = train_epoch(state)
+            m = jax.device_get(m)
+            succ = np.asarray(m["success"])
+            row = {"epoch": epoch + 1, "env_steps": int(np.mean(m["env_steps"])),
+                   "wall_s": round(time.time() - t0, 2), "success": succ,
+                   **{k: v for k, v in m.items() if k not in ("success", "env_steps")}}
+            io.append_metrics(out, row)
+            line = (f"epoch {epoch + 1:3d}  success {succ.mean():.3f} ± {succ.std():.3f}  "
+                    f"per member {[round(float(x), 2) for x in succ]}")
+            if "cap" in m:
+                line += f"  cap {np.mean(m['cap']):.2f}"
+            faults = int(np.sum(m.get("physics_faults", 0)) + np.sum(m.get("eval_physics_faults", 0)))
+            if faults:
+                line += f"  physics faults {faults} (episodes dropped)"
+            tqdm.write(line)
+            every = config["checkpoint_every"]
+            last = epoch + 1 == config["epochs"] or stop.asked
+            if every and ((epoch + 1) % every == 0 or last):
+                io.save_checkpoint(out, state)
+            if stop.asked:
+                tqdm.write(f"stopped after epoch {epoch + 1}" + (
+                    f"; continue with --resume --out {out}" if every
+                    else " (no checkpoint: --checkpoint-every 0)"))
+                break
     bar.close()
     rows = io.load_metrics(out)
     if rows:

@@ -11,9 +11,10 @@ set -euo pipefail
 OUT_DIR=${1:-runs/fig4_9}
 EPOCHS=${EPOCHS:-100}
 SEEDS=${SEEDS:-5}
-CKPT=${CKPT:-1}
+CKPT=${CKPT:-10}   # epochs between checkpoints; a run stopped by TIMEOUT saves one anyway
 EXTRA=${EXTRA:-}      # more train.py options, e.g. a tiny schedule for a smoke test
-TIMEOUT=${TIMEOUT:-}  # seconds: stop every run then (it resumes from its last checkpoint)
+TIMEOUT=${TIMEOUT:-}  # seconds: then SIGINT: each run ends its epoch, saves a checkpoint, stops
+KILL_AFTER=${KILL_AFTER:-150}  # seconds after TIMEOUT: SIGKILL (resumes from its last checkpoint)
 PAIRS=${PAIRS:-"chest_push:ddpg chest_push:sac chest_pick_and_place:ddpg chest_pick_and_place:sac block_stack:ddpg block_stack:sac"}
 declare -A THESIS=([chest_push]=30 [chest_pick_and_place]=50 [block_stack]=100
                   [grid_door_key_15]=30 [grid_door_key_25]=50 [grid_door_key_35]=70)
@@ -27,7 +28,7 @@ for pair in $PAIRS; do
   resume=()
   if [[ -f "$run/checkpoint.msgpack" ]]; then resume=(--resume)
   elif [[ -d "$run" ]]; then rm -rf "$run"; fi   # killed before its first checkpoint: start over
-  ${TIMEOUT:+timeout --signal=INT $TIMEOUT} python train.py a2 --task "$task" --agent "$agent" --grid variant=vanilla,ad,adae \
+  ${TIMEOUT:+timeout -k $KILL_AFTER --signal=INT $TIMEOUT} python train.py a2 --task "$task" --agent "$agent" --grid variant=vanilla,ad,adae \
     --seeds "$SEEDS" --epochs "$epochs" --checkpoint-every "$CKPT" --quiet --out "$run" \
     "${resume[@]}" $EXTRA >> "$OUT_DIR/$task-$agent.log" 2>&1 &
 done

@@ -19,3 +19,35 @@ def fail(prog: str, message: str):
     """Exit with code 2 and ``PROG: error: MESSAGE``."""
     sys.stderr.write(f"{prog}: error: {message}\n")
     sys.exit(2)
+
+
+class StopAtEpochEnd:
+    """Turn the first SIGINT / SIGTERM into a request to stop at the end of the current epoch
+    (``asked`` becomes true), so a run cut short by ``timeout --signal=INT`` or Ctrl-C can save
+    a checkpoint and resume; a second signal interrupts at once. Handlers are restored on exit."""
+
+    SIGNALS = ("SIGINT", "SIGTERM")
+
+    def __init__(self, say=print):
+        self.asked, self._say, self._old = False, say, {}
+
+    def _handle(self, signum, frame):
+        if self.asked:
+            raise KeyboardInterrupt
+        self.asked = True
+        self._say("stop asked: finishing this epoch, then saving a checkpoint (again to abort)")
+
+    def __enter__(self):
+        import signal
+
+        for name in self.SIGNALS:
+            sig = getattr(signal, name)
+            self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        return False

@@ -1,8 +1,10 @@
-"""train.py / eval.py: bad input fails fast with exit code 2 and one line; a run resumes to
+"""train.py / eval.py: bad input fails fast with exit code 2 and one line; a run stopped by SIGINT
+saves a checkpoint at the end of its epoch; a run resumes to
 exactly the metrics of an uninterrupted run; eval.py tabulates and plots runs."""
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -94,17 +96,32 @@ def strip(rows):
     return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
 
 
-def test_resume_matches_straight_run(tmp_path, capsys):
+def test_resume_matches_straight_run(tmp_path, capsys, monkeypatch):
     from mjxa2 import io
 
     straight, split = tmp_path / "straight", tmp_path / "split"
     assert train.main(TINY + ["--epochs", "4", "--out", str(straight)]) == 0
-    assert train.main(TINY + ["--epochs", "2", "--out", str(split)]) == 0
-    assert len(io.load_metrics(split)) == 2
+    # SIGINT (as `timeout --signal=INT` sends) during epoch 2 of 3: the run finishes that epoch,
+    # saves a checkpoint although --checkpoint-every would not yet, and stops
+    append = io.append_metrics
+
+    def append_then_interrupt(run_dir, row):
+        append(run_dir, row)
+        if row["epoch"] == 2:
+            signal.raise_signal(signal.SIGINT)
+
+    monkeypatch.setattr(io, "append_metrics", append_then_interrupt)
+    assert train.main(TINY + ["--epochs", "3", "--checkpoint-every", "5", "--out", str(split)]) == 0
+    monkeypatch.setattr(io, "append_metrics", append)
+    assert "stopped after epoch 2" in capsys.readouterr().out
+    assert len(io.load_metrics(split)) == 2 and io.has_checkpoint(split)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     # a different run in the same directory is refused
-    fails(capsys, TINY + ["--epochs", "4", "--eta", "0.5", "--out", str(split), "--resume"],
+    fails(capsys, TINY + ["--epochs", "4", "--checkpoint-every", "5", "--eta", "0.5", "--out",
+                          str(split), "--resume"],
           "holds a different run (differs in: members")
-    assert train.main(TINY + ["--epochs", "4", "--out", str(split), "--resume"]) == 0
+    assert train.main(TINY + ["--epochs", "4", "--checkpoint-every", "5", "--out", str(split),
+                              "--resume"]) == 0
     a, b = strip(io.load_metrics(straight)), strip(io.load_metrics(split))
     assert [r["epoch"] for r in b] == [1, 2, 3, 4]
     assert a == b
