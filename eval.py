@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 import sys
 from pathlib import Path
 
@@ -133,14 +132,13 @@ def video(args) -> int:
     if args.camera not in cameras:
         fail(f"unknown --camera {args.camera!r}; valid: {', '.join(cameras)}")
 
-    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(".jax_cache").resolve()))
+    cli.use_compilation_cache()
     import jax
     import numpy as np
 
     from mjxa2 import loop, sweep
     from mjxa2.agents import make as make_agent
 
-    jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
     agent = make_agent(cfg["agent"], env)
     fields = {f.name for f in dataclasses.fields(loop.RunConfig)}
     run_cfg = loop.RunConfig(**{k: v for k, v in cfg["run"].items() if k in fields})
@@ -176,7 +174,7 @@ def memory(args) -> int:
     level and per member, from the run's real state pytree (thesis Table 5.3)."""
     from mjxa2 import io, memory as mem
 
-    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(".jax_cache").resolve()))
+    cli.use_compilation_cache()
     import jax
 
     import envs_mjx

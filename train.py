@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 import sys
 import time
 from pathlib import Path
@@ -173,7 +172,7 @@ def main(argv=None) -> int:
     config = validate(args)
     out = resolve_out(args, config)
 
-    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(".jax_cache").resolve()))
+    cli.use_compilation_cache()
     import jax
     import numpy as np
     from tqdm import tqdm
@@ -182,7 +181,6 @@ def main(argv=None) -> int:
     from mjxa2 import io, loop, sweep
     from mjxa2.agents import make as make_agent
 
-    jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
     env = envs_mjx.make(config["task"])
     agent = make_agent(config["agent"], env)
     run_cfg = loop.RunConfig(**config["run"])

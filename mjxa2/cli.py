@@ -51,3 +51,15 @@ class StopAtEpochEnd:
         for sig, old in self._old.items():
             signal.signal(sig, old)
         return False
+
+
+def use_compilation_cache(default: str = ".jax_cache") -> None:
+    """Switch on JAX's persistent compilation cache in ``$JAX_COMPILATION_CACHE_DIR`` (default
+    ``./.jax_cache``): a rerun or a resumed run loads its compiled programs instead of compiling."""
+    import os
+    from pathlib import Path
+
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(default).resolve()))
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])

@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -509,9 +508,8 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     if config["data"] is not None and not (out / GRASPS).exists():
         (out / GRASPS).symlink_to((Path(config["data"]) / GRASPS).resolve())
-    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(".jax_cache").resolve()))
+    cli.use_compilation_cache()
     import jax
-    jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
     log = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
     run = {"data": stage_data, "policy": stage_policy, "gap": stage_gap, "filter": stage_filter,
            "evaluate": stage_evaluate}

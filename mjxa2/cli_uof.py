@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import itertools
-import os
 import sys
 import time
 from pathlib import Path
@@ -175,7 +174,7 @@ def main(argv=None, experiment: str = "uof") -> int:
         elif out.exists() and any(out.iterdir()):
             fail(f"{out} already holds a run; choose another --out or pass --resume")
 
-    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(".jax_cache").resolve()))
+    cli.use_compilation_cache()
     import jax
     import numpy as np
     from tqdm import tqdm
@@ -184,7 +183,6 @@ def main(argv=None, experiment: str = "uof") -> int:
     from mjxa2 import uof
     from mjxa2.agents import ddpg, giol
 
-    jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
     env = envs_mjx.make(config["task"])
     task = uof.option_task(env)
     low = ddpg.make_ddpg(env.obs_size, env.goal_size, env.action_size,
@@ -223,21 +221,29 @@ def main(argv=None, experiment: str = "uof") -> int:
     t0 = time.time()
     bar = tqdm(range(start, config["epochs"]), initial=start, total=config["epochs"],
                desc="epochs", disable=args.quiet, dynamic_ncols=True)
-    for epoch in bar:
-        if pre is not None and epoch >= pre:
-            state = state.replace(hp=member_params(config, 1))
-        state, m = train_epoch(state)
-        m = jax.device_get(m)
-        row = {"epoch": epoch + 1, "env_steps": int(np.mean(m["env_steps"])),
-               "wall_s": round(time.time() - t0, 2), **{k: v for k, v in m.items() if k != "env_steps"}}
-        io.append_metrics(out, row)
-        line = (f"epoch {epoch + 1:4d}  high-level success {np.mean(m['success']):.3f}  "
-                f"low-level (demo chain) {np.mean(m['low_success']):.3f}")
-        if "subtask_success" in m:
-            line += f"  subtasks {' '.join(f'{x:.2f}' for x in np.mean(m['subtask_success'], 0))}"
-        tqdm.write(line)
-        every = config["checkpoint_every"]
-        if every and ((epoch + 1) % every == 0 or epoch + 1 == config["epochs"]):
-            io.save_checkpoint(out, state)
+    stop = cli.StopAtEpochEnd(say=tqdm.write)
+    with stop:
+        for epoch in bar:
+            if pre is not None and epoch >= pre:
+                state = state.replace(hp=member_params(config, 1))
+            state, m = train_epoch(state)
+            m = jax.device_get(m)
+            row = {"epoch": epoch + 1, "env_steps": int(np.mean(m["env_steps"])),
+                   "wall_s": round(time.time() - t0, 2), **{k: v for k, v in m.items() if k != "env_steps"}}
+            io.append_metrics(out, row)
+            line = (f"epoch {epoch + 1:4d}  high-level success {np.mean(m['success']):.3f}  "
+                    f"low-level (demo chain) {np.mean(m['low_success']):.3f}")
+            if "subtask_success" in m:
+                line += f"  subtasks {' '.join(f'{x:.2f}' for x in np.mean(m['subtask_success'], 0))}"
+            tqdm.write(line)
+            every = config["checkpoint_every"]
+            last = epoch + 1 == config["epochs"] or stop.asked
+            if every and ((epoch + 1) % every == 0 or last):
+                io.save_checkpoint(out, state)
+            if stop.asked:
+                tqdm.write(f"stopped after epoch {epoch + 1}" + (
+                    f"; continue with --resume --out {out}" if every
+                    else " (no checkpoint: --checkpoint-every 0)"))
+                break
     bar.close()
     return 0
