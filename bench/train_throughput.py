@@ -3,6 +3,7 @@ split, GPU memory and compile time for several seed counts in one program.
 
     python bench/train_throughput.py [--task block_stack] [--agent sac] [--seeds 1,8,32,64]
                                      [--cycles 10] [--out bench/results]
+                                     [--substeps N] [--solver IT/LS] [--no-split]
 
 Each seed count runs the thesis schedule's epoch shape (16 episodes per cycle, 640 updates per
 cycle, 30 + 30 test episodes, buffer 1e6 per seed) with ``--cycles`` cycles per call instead of
@@ -10,6 +11,8 @@ cycle, 30 + 30 test episodes, buffer 1e6 per seed) with ``--cycles`` cycles per 
 0 updates per cycle gives the collection + test share, the difference the update share.
 ``thesis_schedule_min`` projects the thesis's epochs × 50 cycles from the timed call (it counts
 the tests once per ``--cycles`` cycles instead of once per 50, so it slightly overestimates).
+``--substeps`` / ``--solver`` time cheaper physics (as ``train.py``'s options; the file name then
+ends in ``_s<N>_<IT>-<LS>``); ``--no-split`` skips the 0-update program (one compile, no split).
 Writes ``train_throughput_<task>_<agent>_<card>.json``.
 """
 
@@ -40,18 +43,19 @@ def _timed_epoch(env, agent, cfg, seeds):
     return r["wall_s"], r["first_s"], r["env_steps"], state_bytes, r["metrics"]
 
 
-def measure(env, agent, cfg, seeds, epochs):
+def measure(env, agent, cfg, seeds, epochs, split=True):
     wall, first, steps, state_bytes, m = _timed_epoch(env, agent, cfg, seeds)
-    wall0, _, _, _, _ = _timed_epoch(env, agent, dataclasses.replace(cfg, updates_per_cycle=0),
-                                     seeds)
+    wall0 = (_timed_epoch(env, agent, dataclasses.replace(cfg, updates_per_cycle=0), seeds)[0]
+             if split else None)
     dev = jax.devices()[0]
     stats = dev.memory_stats() if dev.platform == "gpu" else None
     per_cycle = wall / cfg.cycles
     return {"seeds": seeds, "cycles_timed": cfg.cycles, "env_steps": steps,
             "wall_s": round(wall, 3), "env_steps_per_s": round(steps / wall, 1),
             "updates_per_s": round(seeds * cfg.cycles * cfg.updates_per_cycle / wall, 1),
-            "collect_and_test_s": round(wall0, 3), "update_s": round(wall - wall0, 3),
-            "update_step_ms": round(1e3 * (wall - wall0) / (cfg.cycles * cfg.updates_per_cycle), 4),
+            **({"collect_and_test_s": round(wall0, 3), "update_s": round(wall - wall0, 3),
+                "update_step_ms": round(1e3 * (wall - wall0) / (cfg.cycles * cfg.updates_per_cycle),
+                                        4)} if split else {}),
             "first_call_s_incl_compile": round(first, 2),
             "train_state_gb": round(state_bytes / 2**30, 3),
             "peak_gpu_gb": round(stats["peak_bytes_in_use"] / 2**30, 3) if stats else None,
@@ -67,6 +71,9 @@ def main(argv=None) -> int:
     p.add_argument("--cycles", type=int, default=10)
     p.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
     p.add_argument("--smoke", action="store_true", help="tiny schedule (a check, not a number)")
+    p.add_argument("--substeps", type=int, default=None, help="physics steps per control step")
+    p.add_argument("--solver", default=None, metavar="IT/LS", help="solver / line-search iterations")
+    p.add_argument("--no-split", action="store_true", help="skip the collection-only program")
     a = p.parse_args(argv)
     if a.task not in THESIS_EPOCHS:
         print(f"unknown task {a.task!r}; valid: {', '.join(THESIS_EPOCHS)}", file=sys.stderr)
@@ -74,7 +81,14 @@ def main(argv=None) -> int:
     if a.agent not in ("ddpg", "sac"):
         print(f"unknown agent {a.agent!r}; valid: ddpg, sac", file=sys.stderr)
         return 2
-    env = envs_mjx.make(a.task, episode_length=4) if a.smoke else envs_mjx.make(a.task)
+    from envs_mjx import scene
+    try:
+        solver = None if a.solver is None else scene.parse_solver(a.solver)
+    except ValueError as e:
+        print(e, file=sys.stderr)
+        return 2
+    physics = scene.with_physics(envs_mjx.default_config(a.task).scene, a.substeps, solver)
+    env = envs_mjx.make(a.task, scene=physics, **({"episode_length": 4} if a.smoke else {}))
     agent = agents.make(a.agent, env)
     cfg = (loop.RunConfig(cycles=1, episodes=2, updates_per_cycle=2, buffer_capacity=400,
                           test_episodes=2) if a.smoke
@@ -84,12 +98,15 @@ def main(argv=None) -> int:
     card = dev.device_kind.replace(" ", "_") if dev.platform == "gpu" else "cpu"
     result = {"task": a.task, "agent": a.agent, "device": dev.device_kind, "jax": jax.__version__,
               "date": time.strftime("%Y-%m-%d"), "schedule": dataclasses.asdict(cfg),
-              "substeps": env.scene.substeps, "timestep": env.scene.timestep, "loop": []}
+              "substeps": env.scene.substeps, "timestep": env.scene.timestep,
+              "solver": [env.scene.iterations, env.scene.ls_iterations], "loop": []}
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / f"train_throughput_{a.task}_{a.agent}_{card}.json"
+    tag = "" if a.substeps is None and solver is None else \
+        f"_s{env.scene.substeps}_{env.scene.iterations}-{env.scene.ls_iterations}"
+    path = out / f"train_throughput_{a.task}_{a.agent}_{card}{tag}.json"
     for s in seeds:
-        r = measure(env, agent, cfg, s, THESIS_EPOCHS[a.task])
+        r = measure(env, agent, cfg, s, THESIS_EPOCHS[a.task], split=not a.no_split)
         result["loop"].append(r)
         print(json.dumps(r), flush=True)
         path.write_text(json.dumps(result, indent=1) + "\n")   # partial results survive a timeout

@@ -82,6 +82,31 @@ class SceneConfig:
     needs warp-lang and a GPU; an experiment for the latency-bound loop, not yet validated)"""
 
 
+def parse_solver(text: str) -> tuple[int, int]:
+    """``"IT/LS"`` → (solver iterations, line-search iterations), both ≥ 1; ValueError else."""
+    try:
+        it, ls = (int(x) for x in text.split("/"))
+    except ValueError:
+        raise ValueError(f"--solver takes IT/LS (two integers, e.g. 2/4), got {text!r}") from None
+    if it < 1 or ls < 1:
+        raise ValueError(f"--solver iterations must be >= 1, got {text!r}")
+    return it, ls
+
+
+def with_physics(cfg: SceneConfig, substeps: int | None = None,
+                 solver: tuple[int, int] | None = None) -> SceneConfig:
+    """``cfg`` with ``substeps`` physics steps per control step (the control period kept, so the
+    timestep becomes period / substeps) and / or ``solver`` = (iterations, ls_iterations).
+    At 0.04 s: 6 substeps (0.00667 s) solve the scripted tasks as 10 do, 5 (0.008 s) go unstable
+    (``bench/solver_settings.py``)."""
+    if substeps is not None:
+        period = cfg.timestep * cfg.substeps
+        cfg = dataclasses.replace(cfg, substeps=substeps, timestep=period / substeps)
+    if solver is not None:
+        cfg = dataclasses.replace(cfg, iterations=solver[0], ls_iterations=solver[1])
+    return cfg
+
+
 def block_xml(name: str, pos, color: str = COLORS[0], half: float = BLOCK_HALF,
               mass: float = 0.05) -> str:
     """A free box that collides with the table, other objects and the fingers."""

@@ -48,6 +48,9 @@ def fails(capsys, argv, match):
     (["--success-average", "median"], "valid: polyak, mean"),
     (["--subgoal-eval", "all"], "valid: chain, direct"),
     (["--resume"], "--resume needs --out"),
+    (["--substeps", "6"], "apply to the gripper tasks; valid: block_stack"),
+    (["--task", "chest_push", "--agent", "ddpg", "--solver", "2"], "--solver takes IT/LS"),
+    (["--task", "chest_push", "--agent", "ddpg", "--substeps", "0"], "--substeps must be >= 1"),
     (["--epochs", "0"], "--epochs must be >= 1"),
     (["--buffer", "0"], "--buffer must be >= 1"),
     (["--seeds", "x"], "invalid int value"),
@@ -74,6 +77,26 @@ def test_bad_input(capsys, argv, match):
 ])
 def test_uof_bad_input(capsys, argv, match):
     fails(capsys, argv, match)
+
+
+def test_physics_options_reach_the_env_and_its_saved_config():
+    """--substeps keeps the 0.04 s control period; eval.py rebuilds the same scene from config."""
+    import dataclasses
+
+    import envs_mjx
+
+    args = train.build_parser().parse_args(["--task", "block_stack", "--agent", "sac",
+                                            "--substeps", "6", "--solver", "2/4"])
+    config = train.validate(args)
+    assert config["physics"] == {"substeps": 6, "solver": (2, 4)}
+    env = train.make_env(config)
+    sc = env.scene
+    assert (sc.substeps, sc.iterations, sc.ls_iterations) == (6, 2, 4)
+    assert abs(sc.timestep * sc.substeps - 0.04) < 1e-12
+    assert env.mj_model.opt.iterations == 2 and abs(env.mj_model.opt.timestep - 0.04 / 6) < 1e-9
+    saved = json.loads(json.dumps(dataclasses.asdict(env.config)))
+    assert eval_cli._saved_config(envs_mjx.default_config("block_stack"), saved).scene == sc
+    assert "physics" not in train.validate(train.build_parser().parse_args([]))
 
 
 def test_out_and_resume_errors(capsys, tmp_path):
@@ -171,7 +194,8 @@ def test_mjx_benches_run(tmp_path):
                         "--tasks", "block_stack", "--out", str(tmp_path)], capture_output=True,
                        text=True, cwd=ROOT, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
-    for argv, match in ((["--task", "nope"], "valid: block_stack"), (["--agent", "dqn"], "valid: ddpg, sac")):
+    for argv, match in ((["--task", "nope"], "valid: block_stack"), (["--agent", "dqn"], "valid: ddpg, sac"),
+                        (["--solver", "2"], "--solver takes IT/LS")):
         r = subprocess.run([sys.executable, str(ROOT / "bench" / "train_throughput.py"), *argv],
                            capture_output=True, text=True, cwd=ROOT, timeout=120)
         assert r.returncode == 2 and match in r.stderr, r.stderr[-500:]
