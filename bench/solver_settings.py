@@ -1,9 +1,12 @@
-"""Do cheaper solver settings still solve the tasks? The scripted controllers under
-``SceneConfig(iterations, ls_iterations)`` variants: solved episodes out of N, and the CPU time
-of one 50-step batch (a hint of the physics cost; GPU latency is measured by mjx_latency.py).
+"""Do cheaper physics settings still solve the tasks? The scripted controllers under
+``SceneConfig(iterations, ls_iterations[, timestep, substeps])`` variants: solved episodes out of
+N, and the CPU time of one 50-step batch (a hint of the physics cost; GPU latency is measured by
+mjx_latency.py). A setting is ``IT/LS`` or ``IT/LS@DTxN`` (timestep DT s, N substeps per control
+step; the default is 0.004x10 = 0.04 s).
 
     python bench/solver_settings.py [--tasks block_stack,chest_push,chest_pick_and_place]
-                                    [--settings 4/8,2/4,1/4] [--envs 64] [--out bench/results]
+                                    [--settings 4/8,2/4,1/4,4/8@0.008x5] [--envs 64]
+                                    [--out bench/results]
 """
 
 from __future__ import annotations
@@ -53,10 +56,14 @@ def main(argv=None) -> int:
     path.parent.mkdir(parents=True, exist_ok=True)
     for task in a.tasks.split(","):
         for setting in a.settings.split(","):
-            it, ls = (int(x) for x in setting.split("/"))
-            env = envs_mjx.make(task, scene=scene.SceneConfig(iterations=it, ls_iterations=ls))
+            solver, _, steps = setting.partition("@")
+            it, ls = (int(x) for x in solver.split("/"))
+            dt, n = (float(steps.split("x")[0]), int(steps.split("x")[1])) if steps else (0.004, 10)
+            env = envs_mjx.make(task, scene=scene.SceneConfig(iterations=it, ls_iterations=ls,
+                                                              timestep=dt, substeps=n))
             ok, faults, wall = solved(env, a.envs)
-            r = {"task": task, "iterations": it, "ls_iterations": ls, "envs": a.envs,
+            r = {"task": task, "iterations": it, "ls_iterations": ls, "timestep": dt,
+                 "substeps": n, "envs": a.envs,
                  "solved": ok, "physics_faults": faults, "batch_wall_s": round(wall, 3),
                  "device": jax.devices()[0].device_kind}
             recs.append(r)
