@@ -58,25 +58,50 @@ def curves_of(run_dir: Path, metric: str = "success") -> list[dict]:
         out.append({"label": label, "run": str(run_dir), "task": cfg["task"],
                     "agent": cfg.get("agent", cfg.get("experiment", "")),
                     "variant": values.get("variant", cfg.get("variant", cfg.get("mode", ""))),
-                    "epochs": epochs,
+                    "epochs": epochs, "hp": {k: members[idx[0]].get(k) for k in ("eta", "tau_s")},
                     "success": success[:, idx],
                     "subgoal_success": None if sub is None else sub[:, idx],
                     "cap": None if cap is None else float(cap[:, idx].mean())})
     return out
 
 
+#: final test success of the authors' own final checkpoints (original-code-notes.md), A2 with
+#: η 0.75 and τ_S 0.3: (task, agent) → (vanilla, ad, adae)
+AUTHORS_FINAL = {
+    ("block_stack", "sac"): (0.00, 0.42, 0.44), ("block_stack", "ddpg"): (0.00, 0.57, 0.66),
+    ("chest_push", "sac"): (0.55, 0.82, 0.80), ("chest_push", "ddpg"): (0.14, 0.26, 0.12),
+    ("chest_pick_and_place", "sac"): (0.00, 0.89, 0.83),
+    ("chest_pick_and_place", "ddpg"): (0.00, 0.94, 0.96),
+    ("grid_door_key_15", "dqn"): (0.99, 0.99, 0.99), ("grid_door_key_25", "dqn"): (0.78, 0.82, 0.77),
+    ("grid_door_key_35", "dqn"): (0.65, 0.67, 0.74),
+}
+
+
+def authors_final(curve: dict) -> float | None:
+    """The authors' checkpoint score for a curve, if it has their settings (else None)."""
+    scores = AUTHORS_FINAL.get((curve["task"], curve["agent"]))
+    hp = curve.get("hp") or {}
+    if scores is None or curve["variant"] not in ("vanilla", "ad", "adae"):
+        return None
+    if curve["variant"] != "vanilla" and (hp.get("eta"), hp.get("tau_s")) != (0.75, 0.3):
+        return None
+    return scores[("vanilla", "ad", "adae").index(curve["variant"])]
+
+
 def table(curves: list[dict], early: int) -> str:
     head = (f"{'run':40s} {'task':18s} {'agent':5s} {'variant':7s} {'seeds':>5s} {'epochs':>6s} "
-            f"{'final success':>15s} {f'mean@1-{early}':>10s} {'cap':>5s}")
+            f"{'final success':>15s} {f'mean@1-{early}':>10s} {'cap':>5s} {'authors':>7s}")
     lines = [head, "-" * len(head)]
     for c in curves:
         s = c["success"]
         final = s[-1]
         e = s[:early].mean()
         cap = "  -  " if c["cap"] is None else f"{c['cap']:.2f}"
+        ref = authors_final(c)
         lines.append(f"{c['label'][:40]:40s} {c['task']:18s} {c['agent']:5s} {c['variant']:7s} "
                      f"{s.shape[1]:5d} {int(c['epochs'][-1]):6d} "
-                     f"{final.mean():7.3f} ± {final.std():5.3f} {e:10.3f} {cap:>5s}")
+                     f"{final.mean():7.3f} ± {final.std():5.3f} {e:10.3f} {cap:>5s} "
+                     + ("      -" if ref is None else f"{ref:7.2f}"))
     return "\n".join(lines)
 
 

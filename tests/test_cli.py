@@ -172,6 +172,10 @@ def test_eval_reads_the_committed_gpu_run(tmp_path, capsys):
     assert eval_cli.main([str(run), "--figure", str(tmp_path / "f.png")]) == 0
     rows = [l for l in capsys.readouterr().out.splitlines() if "variant=" in l]
     assert [r.split()[1].split("=")[1] for r in rows] == ["vanilla", "ad", "adae"]
+    # the authors' final checkpoints beside (original-code-notes.md: 0.78 / 0.82 / 0.77)
+    assert [r.split()[-1] for r in rows] == ["0.78", "0.82", "0.77"]
+    eta = {"task": "grid_door_key_25", "agent": "dqn", "variant": "ad", "hp": {"eta": 0.5}}
+    assert eval_cli.authors_final(eta) is None    # not the authors' setting: no reference
 
 
 def test_throughput_bench_runs(tmp_path):
