@@ -263,14 +263,7 @@ def main(argv=None) -> int:
             if faults:
                 line += f"  physics faults {faults} (episodes dropped)"
             tqdm.write(line)
-            every = config["checkpoint_every"]
-            last = epoch + 1 == config["epochs"] or stop.asked
-            if every and ((epoch + 1) % every == 0 or last):
-                io.save_checkpoint(out, state)
-            if stop.asked:
-                tqdm.write(f"stopped after epoch {epoch + 1}" + (
-                    f"; continue with --resume --out {out}" if every
-                    else " (no checkpoint: --checkpoint-every 0)"))
+            if stop.end_epoch(out, state, epoch + 1, config["epochs"], config["checkpoint_every"]):
                 break
     bar.close()
     rows = io.load_metrics(out)

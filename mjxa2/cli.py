@@ -37,6 +37,19 @@ class StopAtEpochEnd:
         self.asked = True
         self._say("stop asked: finishing this epoch, then saving a checkpoint (again to abort)")
 
+    def end_epoch(self, out, state, epoch: int, epochs: int, every: int) -> bool:
+        """After ``epoch`` (1-based) of ``epochs``: save a checkpoint every ``every`` epochs, at
+        the last and when a stop was asked (``every`` 0: never); True when the run stops here."""
+        from mjxa2 import io
+
+        if every and (epoch % every == 0 or epoch == epochs or self.asked):
+            io.save_checkpoint(out, state)
+        if self.asked:
+            self._say(f"stopped after epoch {epoch}" + (
+                f"; continue with --resume --out {out}" if every
+                else " (no checkpoint: --checkpoint-every 0)"))
+        return self.asked
+
     def __enter__(self):
         import signal
 

@@ -236,14 +236,7 @@ def main(argv=None, experiment: str = "uof") -> int:
             if "subtask_success" in m:
                 line += f"  subtasks {' '.join(f'{x:.2f}' for x in np.mean(m['subtask_success'], 0))}"
             tqdm.write(line)
-            every = config["checkpoint_every"]
-            last = epoch + 1 == config["epochs"] or stop.asked
-            if every and ((epoch + 1) % every == 0 or last):
-                io.save_checkpoint(out, state)
-            if stop.asked:
-                tqdm.write(f"stopped after epoch {epoch + 1}" + (
-                    f"; continue with --resume --out {out}" if every
-                    else " (no checkpoint: --checkpoint-every 0)"))
+            if stop.end_epoch(out, state, epoch + 1, config["epochs"], config["checkpoint_every"]):
                 break
     bar.close()
     return 0
