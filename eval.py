@@ -66,7 +66,8 @@ def curves_of(run_dir: Path, metric: str = "success") -> list[dict]:
 
 
 #: final test success of the authors' own final checkpoints (original-code-notes.md), A2 with
-#: η 0.75 and τ_S 0.3: (task, agent) → (vanilla, ad, adae)
+#: η 0.75 and τ_S 0.3: (task, agent) → one score per variant of AUTHORS_VARIANTS
+AUTHORS_VARIANTS = ("vanilla", "ad", "adae")
 AUTHORS_FINAL = {
     ("block_stack", "sac"): (0.00, 0.42, 0.44), ("block_stack", "ddpg"): (0.00, 0.57, 0.66),
     ("chest_push", "sac"): (0.55, 0.82, 0.80), ("chest_push", "ddpg"): (0.14, 0.26, 0.12),
@@ -81,11 +82,11 @@ def authors_final(curve: dict) -> float | None:
     """The authors' checkpoint score for a curve, if it has their settings (else None)."""
     scores = AUTHORS_FINAL.get((curve["task"], curve["agent"]))
     hp = curve.get("hp") or {}
-    if scores is None or curve["variant"] not in ("vanilla", "ad", "adae"):
+    if scores is None or curve["variant"] not in AUTHORS_VARIANTS:
         return None
     if curve["variant"] != "vanilla" and (hp.get("eta"), hp.get("tau_s")) != (0.75, 0.3):
         return None
-    return scores[("vanilla", "ad", "adae").index(curve["variant"])]
+    return scores[AUTHORS_VARIANTS.index(curve["variant"])]
 
 
 def table(curves: list[dict], early: int) -> str:

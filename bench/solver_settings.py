@@ -57,7 +57,7 @@ def main(argv=None) -> int:
     for task in a.tasks.split(","):
         for setting in a.settings.split(","):
             solver, _, steps = setting.partition("@")
-            it, ls = (int(x) for x in solver.split("/"))
+            it, ls = scene.parse_solver(solver)
             dt, n = (float(steps.split("x")[0]), int(steps.split("x")[1])) if steps else (0.004, 10)
             env = envs_mjx.make(task, scene=scene.SceneConfig(iterations=it, ls_iterations=ls,
                                                               timestep=dt, substeps=n))
