@@ -62,6 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="run directory (default runs/<task>-<agent>-<variant>-<time>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--checkpoint-every", type=int, default=1, help="epochs between checkpoints (0: none)")
+    p.add_argument("--time-limit", type=float, default=0, metavar="SECONDS",
+                   help="stop (checkpoint saved) after the last epoch that ends within SECONDS "
+                        "of the start (0: no limit)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -106,6 +109,8 @@ def validate(args) -> dict:
                              ("--checkpoint-every", args.checkpoint_every, 0)):
         if value < low:
             fail(f"{name} must be >= {low}, got {value}")
+    if args.time_limit < 0:
+        fail(f"--time-limit must be >= 0 seconds, got {args.time_limit:g}")
     if args.buffer < 1:
         fail(f"--buffer must be >= 1 transition, got {args.buffer:g}")
     if args.epochs is not None and args.epochs < 1:
@@ -193,6 +198,7 @@ def resolve_out(args, config: dict) -> Path:
 
 
 def main(argv=None) -> int:
+    started = time.monotonic()   # --time-limit counts from here
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] in (["uof"], ["hac"]):
         from mjxa2 import cli_uof
@@ -245,7 +251,7 @@ def main(argv=None) -> int:
     t0 = time.time()
     bar = tqdm(range(start_epoch, config["epochs"]), initial=start_epoch, total=config["epochs"],
                desc="epochs", disable=args.quiet, dynamic_ncols=True)
-    stop = cli.StopAtEpochEnd(say=tqdm.write)
+    stop = cli.StopAtEpochEnd(say=tqdm.write, time_limit=args.time_limit, start=started)
     with stop:
         for epoch in bar:
             state, m = train_epoch(state)

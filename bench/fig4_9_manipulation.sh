@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # Thesis Fig. 4.9, manipulation panels, on one GPU: for each (task, agent) one program of
-# vanilla / ad / adae × SEEDS seeds; the programs run side by side (the loop is latency-bound,
-# so concurrent processes share the GPU well). Re-running continues every run from its last
-# checkpoint up to EPOCHS (capped at the task's thesis epochs), so a long schedule can be run as
-# back-to-back ≤ 10-minute calls on a warm machine:
+# vanilla / ad / adae × SEEDS seeds; the programs run side by side. They share the GPU by time
+# slices, not concurrently: on one H100, six programs took ≈ 200 s per epoch each and two took
+# ≈ 65 s (bench/results/fig4_9_six_programs_gpu_2ep, chest_push_*_gpu_12ep), the same total, so
+# pick PAIRS that can finish. Re-running continues every run from its last checkpoint up to
+# EPOCHS (capped at the task's thesis epochs), so a long schedule can be run as back-to-back
+# ≤ 10-minute calls on a warm machine:
 #   EPOCHS=4 bash bench/fig4_9_manipulation.sh runs/fig4_9    # first call
 #   EPOCHS=8 bash bench/fig4_9_manipulation.sh runs/fig4_9    # next call, same machine
 # Then: python eval.py runs/fig4_9/* --panels --figure fig4_9.png
@@ -13,8 +15,9 @@ EPOCHS=${EPOCHS:-100}
 SEEDS=${SEEDS:-5}
 CKPT=${CKPT:-10}   # epochs between checkpoints; a run stopped by TIMEOUT saves one anyway
 EXTRA=${EXTRA:-}      # more train.py options, e.g. a tiny schedule for a smoke test
-TIMEOUT=${TIMEOUT:-}  # seconds: then SIGINT: each run ends its epoch, saves a checkpoint, stops
-KILL_AFTER=${KILL_AFTER:-150}  # seconds after TIMEOUT: SIGKILL (resumes from its last checkpoint)
+TIMEOUT=${TIMEOUT:-}  # seconds: each run stops, checkpoint saved, after its last epoch to end within
+                      # them (train.py --time-limit, judged by the latest epoch's duration)
+KILL_AFTER=${KILL_AFTER:-150}  # backstop: SIGINT KILL_AFTER s after TIMEOUT, SIGKILL 30 s later
 PAIRS=${PAIRS:-"chest_push:ddpg chest_push:sac chest_pick_and_place:ddpg chest_pick_and_place:sac block_stack:ddpg block_stack:sac"}
 declare -A THESIS=([chest_push]=30 [chest_pick_and_place]=50 [block_stack]=100
                   [grid_door_key_15]=30 [grid_door_key_25]=50 [grid_door_key_35]=70)
@@ -28,8 +31,9 @@ for pair in $PAIRS; do
   resume=()
   if [[ -f "$run/checkpoint.msgpack" ]]; then resume=(--resume)
   elif [[ -d "$run" ]]; then rm -rf "$run"; fi   # killed before its first checkpoint: start over
-  ${TIMEOUT:+timeout -k $KILL_AFTER --signal=INT $TIMEOUT} python train.py a2 --task "$task" --agent "$agent" --grid variant=vanilla,ad,adae \
-    --seeds "$SEEDS" --epochs "$epochs" --checkpoint-every "$CKPT" --quiet --out "$run" \
+  ${TIMEOUT:+timeout -k 30 --signal=INT $((TIMEOUT + KILL_AFTER))} python train.py a2 --task "$task" \
+    --agent "$agent" --grid variant=vanilla,ad,adae --seeds "$SEEDS" --epochs "$epochs" \
+    --checkpoint-every "$CKPT" --quiet --out "$run" ${TIMEOUT:+--time-limit $TIMEOUT} \
     "${resume[@]}" $EXTRA >> "$OUT_DIR/$task-$agent.log" 2>&1 &
 done
 fail=0

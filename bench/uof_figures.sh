@@ -14,6 +14,8 @@ OUT_DIR=${1:-runs/uof}
 EPOCHS=${EPOCHS:-100}
 SEEDS=${SEEDS:-3}
 EXTRA=${EXTRA:-}
+TIMEOUT=${TIMEOUT:-}  # seconds: each run stops, checkpoint saved, after its last epoch to end within
+                      # them (train.py --time-limit); a backstop SIGINT 150 s later, SIGKILL 30 s after
 declare -A CMD=(
   [fig5_4]="uof --task 2 --grid demo=0,0.25,0.5,0.75,1"
   [fig5_5]="uof --task 2 --grid ae=1,0"
@@ -37,8 +39,9 @@ for name in $RUNS; do
   if [[ -f "$run/checkpoint.msgpack" ]]; then resume=(--resume)
   elif [[ -d "$run" ]]; then rm -rf "$run"; fi
   # shellcheck disable=SC2086
-  python train.py $cmd --seeds "$SEEDS" --epochs "$epochs" --checkpoint-every 1 --quiet \
-    --out "$run" "${resume[@]}" $EXTRA >> "$OUT_DIR/$name.log" 2>&1 &
+  ${TIMEOUT:+timeout -k 30 --signal=INT $((TIMEOUT + 150))} python train.py $cmd --seeds "$SEEDS" \
+    --epochs "$epochs" --checkpoint-every 1 --quiet --out "$run" ${TIMEOUT:+--time-limit $TIMEOUT} \
+    "${resume[@]}" $EXTRA >> "$OUT_DIR/$name.log" 2>&1 &
 done
 fail=0
 for job in $(jobs -p); do wait "$job" || fail=1; done

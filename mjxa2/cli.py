@@ -24,12 +24,24 @@ def fail(prog: str, message: str):
 class StopAtEpochEnd:
     """Turn the first SIGINT / SIGTERM into a request to stop at the end of the current epoch
     (``asked`` becomes true), so a run cut short by ``timeout --signal=INT`` or Ctrl-C can save
-    a checkpoint and resume; a second signal interrupts at once. Handlers are restored on exit."""
+    a checkpoint and resume; a second signal interrupts at once. Handlers are restored on exit.
+
+    ``time_limit`` (seconds since ``start``, default: construction) asks the stop by itself
+    after the epoch whose successor would end past the limit, judged by the latest epoch's
+    duration and the latest checkpoint's save time: a run given a device call's time ends on an
+    epoch boundary with its checkpoint saved instead of being killed mid-epoch."""
 
     SIGNALS = ("SIGINT", "SIGTERM")
 
-    def __init__(self, say=print):
+    def __init__(self, say=print, time_limit: float | None = None, start: float | None = None,
+                 clock=None):
+        import time
+
         self.asked, self._say, self._old = False, say, {}
+        self._clock = clock or time.monotonic
+        self.time_limit = time_limit
+        self._start = self._mark = self._clock() if start is None else start
+        self._save_s = 0.0
 
     def _handle(self, signum, frame):
         if self.asked:
@@ -42,8 +54,17 @@ class StopAtEpochEnd:
         the last and when a stop was asked (``every`` 0: never); True when the run stops here."""
         from mjxa2 import io
 
+        now = self._clock()
+        if self.time_limit and not self.asked and epoch < epochs:
+            last = now - self._mark
+            if now - self._start + last + 2 * self._save_s > self.time_limit:
+                self.asked = True
+                self._say(f"time limit {self.time_limit:g} s: another epoch (≈ {last:.0f} s) "
+                          f"would end past it")
         if every and (epoch % every == 0 or epoch == epochs or self.asked):
             io.save_checkpoint(out, state)
+            self._save_s = self._clock() - now
+        self._mark = self._clock()
         if self.asked:
             self._say(f"stopped after epoch {epoch}" + (
                 f"; continue with --resume --out {out}" if every

@@ -63,6 +63,9 @@ def build_parser(experiment: str = "uof"):
     p.add_argument("--out", default=None, help="run directory (default runs/uof-<task>-<mode>-<time>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--checkpoint-every", type=int, default=1, help="epochs between checkpoints")
+    p.add_argument("--time-limit", type=float, default=0, metavar="SECONDS",
+                   help="stop (checkpoint saved) after the last epoch that ends within SECONDS "
+                        "of the start (0: no limit)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     if experiment == "hac":
         p.add_argument("--horizon", type=int, default=10, help="H: low-level steps per subgoal")
@@ -108,6 +111,8 @@ def validate(args, experiment: str = "uof") -> dict:
                              ("--checkpoint-every", args.checkpoint_every, 0)):
         if value < low:
             fail(f"{name} must be >= {low}, got {value}")
+    if args.time_limit < 0:
+        fail(f"--time-limit must be >= 0 seconds, got {args.time_limit:g}")
     if args.epochs is not None and args.epochs < 1:
         fail(f"--epochs must be >= 1, got {args.epochs}")
     if args.buffer < 1:
@@ -153,6 +158,7 @@ def member_params(config: dict, phase: int):
 
 
 def main(argv=None, experiment: str = "uof") -> int:
+    started = time.monotonic()   # --time-limit counts from here
     args = build_parser(experiment).parse_args(argv)
     config = validate(args, experiment)
     from mjxa2 import io
@@ -221,7 +227,7 @@ def main(argv=None, experiment: str = "uof") -> int:
     t0 = time.time()
     bar = tqdm(range(start, config["epochs"]), initial=start, total=config["epochs"],
                desc="epochs", disable=args.quiet, dynamic_ncols=True)
-    stop = cli.StopAtEpochEnd(say=tqdm.write)
+    stop = cli.StopAtEpochEnd(say=tqdm.write, time_limit=args.time_limit, start=started)
     with stop:
         for epoch in bar:
             if pre is not None and epoch >= pre:

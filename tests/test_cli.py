@@ -54,6 +54,7 @@ def fails(capsys, argv, match):
     (["--epochs", "0"], "--epochs must be >= 1"),
     (["--buffer", "0"], "--buffer must be >= 1"),
     (["--seeds", "x"], "invalid int value"),
+    (["--time-limit", "-5"], "--time-limit must be >= 0 seconds"),
 ])
 def test_bad_input(capsys, argv, match):
     fails(capsys, argv, match)
@@ -74,6 +75,7 @@ def test_bad_input(capsys, argv, match):
     (["hac", "--grid", "ae=1,0"], "hac has no adaptive exploration"),
     (["hac", "--horizon", "0"], "--horizon must be >= 1"),
     (["hac", "--task", "7"], "valid: 1, 2, 3, 4"),
+    (["uof", "--time-limit", "-1"], "--time-limit must be >= 0 seconds"),
 ])
 def test_uof_bad_input(capsys, argv, match):
     fails(capsys, argv, match)
@@ -159,6 +161,57 @@ def test_resume_matches_straight_run(tmp_path, capsys, monkeypatch):
     assert eval_cli.main([str(straight), str(split), "--figure", str(fig)]) == 0
     out = capsys.readouterr().out
     assert "straight" in out and "±" in out and fig.stat().st_size > 10_000
+
+
+def test_time_limit_stops_before_an_epoch_that_would_overrun_it(tmp_path):
+    """--time-limit: stop (and checkpoint) after the last epoch whose successor, judged by the
+    latest epoch's duration and checkpoint save time, would end past the limit."""
+    from mjxa2 import cli, io
+
+    now = [0.0]
+    said = []
+    stop = cli.StopAtEpochEnd(say=said.append, time_limit=10.0, clock=lambda: now[0])
+    state = {"w": np.arange(3.0)}
+    ends = []
+    for epoch in range(1, 6):
+        now[0] += 3.0                      # each epoch takes 3 s
+        if stop.end_epoch(tmp_path, state, epoch, 5, every=0):
+            break
+        ends.append(epoch)
+    # epoch 3 ends at 9 s: a 4th would end at 12 s > 10 s, so the run stops after epoch 3
+    assert ends == [1, 2] and epoch == 3 and "time limit 10 s" in said[0]
+    assert not io.has_checkpoint(tmp_path)            # every 0: no checkpoint, said so
+    assert "no checkpoint" in said[-1]
+    now[0] = 0.0
+    stop = cli.StopAtEpochEnd(say=said.append, time_limit=10.0, clock=lambda: now[0])
+    for epoch in range(1, 6):
+        now[0] += 3.0
+        if stop.end_epoch(tmp_path, state, epoch, 5, every=5):
+            break
+    assert epoch == 3 and io.has_checkpoint(tmp_path)  # saved on stopping, not every 5 epochs
+    # no limit: the last epoch ends the loop, nothing is asked
+    stop = cli.StopAtEpochEnd(say=said.append, clock=lambda: 1e9)
+    assert not stop.end_epoch(tmp_path, state, 1, 2, every=0)
+
+
+def test_uof_run_stops_at_its_time_limit_and_resumes(tmp_path, capsys):
+    """The UOF command line's loop end to end: a run whose time limit allows one epoch saves a
+    checkpoint after it and stops; --resume continues it to its last epoch."""
+    from mjxa2 import io
+
+    run = tmp_path / "uof"
+    tiny = ["uof", "--task", "1", "--cycles", "1", "--episodes", "2", "--updates", "2",
+            "--test-episodes", "2", "--buffer", "2000", "--seeds", "1", "--epochs", "2",
+            "--checkpoint-every", "5", "--quiet", "--out", str(run)]
+    assert train.main(tiny + ["--time-limit", "0.001"]) == 0
+    out = capsys.readouterr().out
+    assert "time limit 0.001 s" in out and "stopped after epoch 1" in out
+    assert [r["epoch"] for r in io.load_metrics(run)] == [1] and io.has_checkpoint(run)
+    assert train.main(tiny + ["--resume"]) == 0
+    assert "resumed from epoch 1" in capsys.readouterr().out
+    rows = io.load_metrics(run)
+    assert [r["epoch"] for r in rows] == [1, 2]
+    assert {"success", "low_success", "env_steps"} <= set(rows[-1])
 
 
 def test_eval_refuses_non_runs(tmp_path, capsys):
