@@ -39,9 +39,11 @@ def curves_of(run_dir: Path, metric: str = "success") -> list[dict]:
              + ", ".join(k for k, v in rows[0].items() if isinstance(v, list)))
     members = cfg["members"]
     grid_names = list(cfg.get("grid", {}))
+    names = grid_names + [n for block in cfg.get("also", []) for n in block if n not in grid_names]
+    names = list(dict.fromkeys(names))
     groups: dict[tuple, list[int]] = {}
     for i, m in enumerate(members):
-        groups.setdefault(tuple(m[n] for n in grid_names), []).append(i)
+        groups.setdefault(tuple(m[n] for n in names), []).append(i)
     epochs = np.array([r["epoch"] for r in rows])
     success = np.array([r[metric] for r in rows], float)  # (epochs, members)
     cap = np.array([r["cap"] for r in rows], float) if "cap" in rows[0] else None
@@ -49,20 +51,44 @@ def curves_of(run_dir: Path, metric: str = "success") -> list[dict]:
     sub = (np.array([r[sub_key] for r in rows], float)   # (epochs, members, I); UOF: subtasks
            if sub_key else None)
     out = []
-    fmt = lambda v: f"{v:g}" if isinstance(v, (int, float)) else str(v)
     for point, idx in groups.items():
-        values = dict(zip(grid_names, point))
-        label = f"{run_dir.name}"
-        if grid_names:
-            label += " " + ", ".join(f"{n}={fmt(v)}" for n, v in values.items())
-        out.append({"label": label, "run": str(run_dir), "task": cfg["task"],
+        values = dict(zip(names, point))
+        out.append({"run": str(run_dir), "task": cfg["task"],
                     "agent": cfg.get("agent", cfg.get("experiment", "")),
                     "variant": values.get("variant", cfg.get("variant", cfg.get("mode", ""))),
                     "epochs": epochs, "hp": {k: members[idx[0]].get(k) for k in ("eta", "tau_s")},
+                    "point": values, "grid_names": grid_names,
+                    "values": {k: v for k, v in members[idx[0]].items() if k != "seed"},
                     "success": success[:, idx],
                     "subgoal_success": None if sub is None else sub[:, idx],
                     "cap": None if cap is None else float(cap[:, idx].mean())})
-    return out
+    return set_labels(out)
+
+
+def set_labels(curves: list[dict]) -> list[dict]:
+    """Label each curve by its run's name and the point's values: the run's ``--grid`` names
+    and whichever other names differ between the run's curves given here."""
+    fmt = lambda v: f"{v:g}" if isinstance(v, (int, float)) else str(v)
+    for run in dict.fromkeys(c["run"] for c in curves):
+        cs = [c for c in curves if c["run"] == run]
+        shown = [n for n in cs[0]["point"] if n in cs[0]["grid_names"]
+                 or len({c["point"][n] for c in cs}) > 1]
+        for c in cs:
+            c["label"] = " ".join([Path(run).name] + [", ".join(
+                f"{n}={fmt(c['point'][n])}" for n in shown)] * bool(shown))
+    return curves
+
+
+def select(curves: list[dict], specs: list[str]) -> list[dict]:
+    """The curves whose members have the given values (``--select NAME=V1,V2``, repeatable)."""
+    from mjxa2 import sweep
+
+    try:
+        wanted = sweep.parse_grid(specs)
+    except ValueError as e:
+        fail(str(e).replace("--grid", "--select"))
+    keep = [c for c in curves if all(c["values"].get(n) in vs for n, vs in wanted.items())]
+    return set_labels(keep)
 
 
 #: final test success of the authors' own final checkpoints (original-code-notes.md), A2 with
@@ -280,6 +306,10 @@ def main(argv=None) -> int:
                         "(the S behind AE), one panel per run and grid point")
     p.add_argument("--panels", action="store_true",
                    help="one panel per run (task / agent), its grid points as lines: Fig. 4.9")
+    p.add_argument("--select", action="append", default=[], metavar="NAME=V1,V2",
+                   help="only the grid points with these values (repeatable), e.g. the η "
+                        "ablation of a run that also holds Fig. 4.9's variants: "
+                        "--select variant=ad --select tau_s=0.3")
     p.add_argument("--early", type=int, default=5, help="report mean success over epochs 1..N")
     p.add_argument("--metric", default="success",
                    help="per-member metric to tabulate and draw (UOF: success = high level, "
@@ -313,13 +343,18 @@ def main(argv=None) -> int:
     curves = [c for r in args.runs for c in curves_of(Path(r), args.metric)]
     if not curves:
         p.error("the runs have no finished epoch yet")
+    if args.select:
+        curves = select(curves, args.select)
+        if not curves:
+            p.error(f"no grid point matches --select {' '.join(args.select)}")
     print(table(curves, args.early))
     panels = None
     if args.panels:
+        runs = dict.fromkeys(c["run"] for c in curves)
         panels = [(f"{Path(r).name}: {cs[0]['task']} / {cs[0]['agent']}",
                    [dict(c, label=c["label"][len(Path(r).name):].strip() or c["variant"])
                     for c in cs])
-                  for r in args.runs if (cs := curves_of(Path(r), args.metric))]
+                  for r in runs if (cs := [c for c in curves if c["run"] == r])]
     io.plot_curves(curves, Path(args.figure), args.title, panels)
     print(f"figure: {args.figure}")
     if args.subgoal_figure:

@@ -59,6 +59,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="gripper tasks: solver / line-search iterations (default 4/8)")
     p.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
                    help="sweep eta, tau_s, lr or variant in one program (repeatable: Cartesian product)")
+    p.add_argument("--also", action="append", default=[], metavar='"NAME=V1,V2 [NAME=...]"',
+                   help="more grid points in the same program, a Cartesian block of its own "
+                        "(repeatable), e.g. --also \"variant=ad eta=0.25,0.5,1.0\" beside "
+                        "--grid variant=vanilla,ad,adae: extra members cost little on a GPU")
     p.add_argument("--out", default=None, help="run directory (default runs/<task>-<agent>-<variant>-<time>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--checkpoint-every", type=int, default=1, help="epochs between checkpoints (0: none)")
@@ -117,8 +121,11 @@ def validate(args) -> dict:
         fail(f"--epochs must be >= 1, got {args.epochs}")
     try:
         grid = sweep.parse_grid(args.grid)
+        also = [sweep.parse_grid(block.split()) for block in args.also]
+        if not all(also):
+            raise ValueError('--also takes a quoted block "NAME=V1,V2 [NAME=...]", got an empty one')
     except ValueError as e:
-        fail(str(e))
+        fail(str(e).replace("bad --grid", "bad --grid/--also"))
     from mjxa2.agents import DISCRETE
     if DISCRETE[args.agent] != envs_mjx.make(args.task).discrete:
         kind = "discrete" if DISCRETE[args.agent] else "continuous"
@@ -147,7 +154,8 @@ def validate(args) -> dict:
     return {
         "experiment": args.experiment, "task": args.task, "agent": args.agent,
         "variant": args.variant, "epochs": epochs, "seeds": seeds, "grid": grid,
-        "members": sweep.members(seeds, grid, base),
+        **({"also": also} if also else {}),
+        "members": sweep.members(seeds, grid, base, also),
         "run": {"cycles": args.cycles, "episodes": args.episodes,
                 "updates_per_cycle": args.updates_per_cycle, "batch_size": 128,
                 "buffer_capacity": int(args.buffer), "her_strategy": args.her,
@@ -230,7 +238,8 @@ def main(argv=None) -> int:
     members = config["members"]
     print(f"mjxa2 {config['experiment']}: {config['task']} / {config['agent']} / "
           f"{config['variant']}, {len(members)} member(s) (seeds {config['seeds']}"
-          + (f", grid {config['grid']}" if config["grid"] else "") + f"), "
+          + (f", grid {config['grid']}" if config["grid"] else "")
+          + "".join(f" + {block}" for block in config.get("also", [])) + f"), "
           f"{config['epochs']} epochs → {out}")
     print("config:", {k: v for k, v in config.items() if k not in ("members",)})
 

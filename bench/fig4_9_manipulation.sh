@@ -8,13 +8,19 @@
 # ≤ 10-minute calls on a warm machine:
 #   EPOCHS=4 bash bench/fig4_9_manipulation.sh runs/fig4_9    # first call
 #   EPOCHS=8 bash bench/fig4_9_manipulation.sh runs/fig4_9    # next call, same machine
-# Then: python eval.py runs/fig4_9/* --panels --figure fig4_9.png
+# Then: python eval.py runs/fig4_9/* --panels --figure fig4_9.png [--select eta=0.75 --select tau_s=0.3]
 set -euo pipefail
 OUT_DIR=${1:-runs/fig4_9}
 EPOCHS=${EPOCHS:-100}
 SEEDS=${SEEDS:-5}
 CKPT=${CKPT:-10}   # epochs between checkpoints; a run stopped by TIMEOUT saves one anyway
 EXTRA=${EXTRA:-}      # more train.py options, e.g. a tiny schedule for a smoke test
+# ALSO: more grid points in each program, blocks separated by "|" (train.py --also), e.g. the
+# ablations beside the variants at ≈ no extra GPU time (members are batched, the loop is
+# latency-bound): ALSO="variant=ad eta=0.25,0.5,1.0|variant=adae tau_s=0.1,0.5,0.7,0.9,1.0"
+also=()
+IFS='|' read -ra blocks <<< "${ALSO:-}"
+for b in "${blocks[@]}"; do also+=(--also "$b"); done
 TIMEOUT=${TIMEOUT:-}  # seconds: each run stops, checkpoint saved, after its last epoch to end within
                       # them (train.py --time-limit, judged by the latest epoch's duration)
 KILL_AFTER=${KILL_AFTER:-150}  # backstop: SIGINT KILL_AFTER s after TIMEOUT, SIGKILL 30 s later
@@ -34,7 +40,7 @@ for pair in $PAIRS; do
   ${TIMEOUT:+timeout -k 30 --signal=INT $((TIMEOUT + KILL_AFTER))} python train.py a2 --task "$task" \
     --agent "$agent" --grid variant=vanilla,ad,adae --seeds "$SEEDS" --epochs "$epochs" \
     --checkpoint-every "$CKPT" --quiet --out "$run" ${TIMEOUT:+--time-limit $TIMEOUT} \
-    "${resume[@]}" $EXTRA >> "$OUT_DIR/$task-$agent.log" 2>&1 &
+    "${also[@]}" "${resume[@]}" $EXTRA >> "$OUT_DIR/$task-$agent.log" 2>&1 &
 done
 fail=0
 for job in $(jobs -p); do wait "$job" || fail=1; done

@@ -59,14 +59,19 @@ def parse_grid(specs: list[str]) -> dict[str, list[float]]:
     return grid
 
 
-def members(seeds: list[int], grid: dict[str, list], base: dict) -> list[dict]:
-    """One dict per member: its seed and every grid parameter's value."""
-    names = list(grid)
-    out = []
-    for point in itertools.product(*(grid[n] for n in names)):
-        values = {**base, **dict(zip(names, point))}
-        out.extend({"seed": s, **values} for s in seeds)
-    return out
+def members(seeds: list[int], grid: dict[str, list], base: dict,
+            also: list[dict[str, list]] = ()) -> list[dict]:
+    """One dict per member: its seed and every grid parameter's value. ``also``: more grids,
+    each a Cartesian block of its own, whose points join ``grid``'s (a point already present
+    is not repeated) — e.g. the η and τ_S ablations in the program of Fig. 4.9's variants."""
+    points: list[dict] = []
+    for block in (grid, *also):
+        names = list(block)
+        for point in itertools.product(*(block[n] for n in names)):
+            values = {**base, **dict(zip(names, point))}
+            if values not in points:
+                points.append(values)
+    return [{"seed": s, **values} for values in points for s in seeds]
 
 
 def member_inputs(ms: list[dict]) -> tuple[jax.Array, HParams]:

@@ -55,6 +55,8 @@ def fails(capsys, argv, match):
     (["--buffer", "0"], "--buffer must be >= 1"),
     (["--seeds", "x"], "invalid int value"),
     (["--time-limit", "-5"], "--time-limit must be >= 0 seconds"),
+    (["--also", "variant=ad eta=2"], "eta=2.0 is out of range"),
+    (["--also", ""], "--also takes a quoted block"),
 ])
 def test_bad_input(capsys, argv, match):
     fails(capsys, argv, match)
@@ -214,6 +216,27 @@ def test_uof_run_stops_at_its_time_limit_and_resumes(tmp_path, capsys):
     assert {"success", "low_success", "env_steps"} <= set(rows[-1])
 
 
+def test_also_adds_grid_points_to_one_program(tmp_path, capsys):
+    """--also: Fig. 4.9's variants and an η ablation as one program; a point given twice runs
+    once; eval.py --select picks the ablation's curves out of the run."""
+    run = tmp_path / "union"
+    assert train.main(TINY + ["--epochs", "1", "--checkpoint-every", "0", "--grid",
+                              "variant=vanilla,ad", "--also", "variant=ad eta=0.25,0.75",
+                              "--out", str(run)]) == 0
+    cfg = json.loads((run / "config.json").read_text())
+    assert [(m["variant"], m["eta"]) for m in cfg["members"]] == [
+        ("vanilla", 0.75), ("ad", 0.75), ("ad", 0.25)]          # (ad, 0.75) not repeated
+    assert cfg["also"] == [{"variant": ["ad"], "eta": [0.25, 0.75]}]
+    assert len(json.loads((run / "metrics.jsonl").read_text())["success"]) == 3
+    capsys.readouterr()
+    assert eval_cli.main([str(run), "--select", "variant=ad", "--figure", str(tmp_path / "f.png")]) == 0
+    rows = [l.split()[:3] for l in capsys.readouterr().out.splitlines() if l.startswith("union")]
+    assert rows == [["union", "variant=ad,", "eta=0.75"], ["union", "variant=ad,", "eta=0.25"]]
+    with pytest.raises(SystemExit) as e:
+        eval_cli.main([str(run), "--select", "eta=0.5"])
+    assert e.value.code == 2 and "no grid point matches" in capsys.readouterr().err
+
+
 def test_eval_refuses_non_runs(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         eval_cli.main([str(tmp_path)])
@@ -282,7 +305,7 @@ def test_eval_draws_one_panel_per_run(tmp_path, capsys):
 def test_fig4_9_manipulation_script_resumes_in_chunks(tmp_path):
     """The GPU script's back-to-back calls: the second call continues the run to EPOCHS (the
     mechanics are task-independent: GridDoorKey keeps the test cheap)."""
-    env = dict(os.environ, PAIRS="grid_door_key_15:dqn", SEEDS="1",
+    env = dict(os.environ, PAIRS="grid_door_key_15:dqn", SEEDS="1", ALSO="variant=ad eta=0.25",
                EXTRA="--cycles 1 --episodes 2 --updates-per-cycle 2 --test-episodes 2 --buffer 2000")
     for epochs in (1, 2):
         r = subprocess.run(["bash", str(ROOT / "bench" / "fig4_9_manipulation.sh"), str(tmp_path)],
@@ -290,7 +313,7 @@ def test_fig4_9_manipulation_script_resumes_in_chunks(tmp_path):
                            text=True, timeout=900)
         assert r.returncode == 0, (tmp_path / "grid_door_key_15-dqn.log").read_text()[-2000:]
     rows = [json.loads(l) for l in (tmp_path / "grid_door_key_15-dqn" / "metrics.jsonl").open()]
-    assert [r["epoch"] for r in rows] == [1, 2] and len(rows[0]["success"]) == 3
+    assert [r["epoch"] for r in rows] == [1, 2] and len(rows[0]["success"]) == 4  # 3 + ALSO
     assert "resumed from epoch 1" in (tmp_path / "grid_door_key_15-dqn.log").read_text()
 
 
