@@ -39,8 +39,7 @@ def curves_of(run_dir: Path, metric: str = "success") -> list[dict]:
              + ", ".join(k for k, v in rows[0].items() if isinstance(v, list)))
     members = cfg["members"]
     grid_names = list(cfg.get("grid", {}))
-    names = grid_names + [n for block in cfg.get("also", []) for n in block if n not in grid_names]
-    names = list(dict.fromkeys(names))
+    names = list(dict.fromkeys(grid_names + [n for b in cfg.get("also", []) for n in b]))
     groups: dict[tuple, list[int]] = {}
     for i, m in enumerate(members):
         groups.setdefault(tuple(m[n] for n in names), []).append(i)
@@ -51,44 +50,44 @@ def curves_of(run_dir: Path, metric: str = "success") -> list[dict]:
     sub = (np.array([r[sub_key] for r in rows], float)   # (epochs, members, I); UOF: subtasks
            if sub_key else None)
     out = []
+    fmt = lambda v: f"{v:g}" if isinstance(v, (int, float)) else str(v)
     for point, idx in groups.items():
         values = dict(zip(names, point))
-        out.append({"run": str(run_dir), "task": cfg["task"],
+        label = " ".join([run_dir.name] + [", ".join(f"{n}={fmt(v)}" for n, v in values.items())]
+                         * bool(names))
+        out.append({"label": label, "run": str(run_dir), "task": cfg["task"],
                     "agent": cfg.get("agent", cfg.get("experiment", "")),
                     "variant": values.get("variant", cfg.get("variant", cfg.get("mode", ""))),
                     "epochs": epochs, "hp": {k: members[idx[0]].get(k) for k in ("eta", "tau_s")},
-                    "point": values, "grid_names": grid_names,
                     "values": {k: v for k, v in members[idx[0]].items() if k != "seed"},
                     "success": success[:, idx],
                     "subgoal_success": None if sub is None else sub[:, idx],
                     "cap": None if cap is None else float(cap[:, idx].mean())})
-    return set_labels(out)
-
-
-def set_labels(curves: list[dict]) -> list[dict]:
-    """Label each curve by its run's name and the point's values: the run's ``--grid`` names
-    and whichever other names differ between the run's curves given here."""
-    fmt = lambda v: f"{v:g}" if isinstance(v, (int, float)) else str(v)
-    for run in dict.fromkeys(c["run"] for c in curves):
-        cs = [c for c in curves if c["run"] == run]
-        shown = [n for n in cs[0]["point"] if n in cs[0]["grid_names"]
-                 or len({c["point"][n] for c in cs}) > 1]
-        for c in cs:
-            c["label"] = " ".join([Path(run).name] + [", ".join(
-                f"{n}={fmt(c['point'][n])}" for n in shown)] * bool(shown))
-    return curves
+    return out
 
 
 def select(curves: list[dict], specs: list[str]) -> list[dict]:
-    """The curves whose members have the given values (``--select NAME=V1,V2``, repeatable)."""
-    from mjxa2 import sweep
+    """The curves whose members have the given values (``--select NAME=V1,V2``, repeatable;
+    NAME any member setting: variant, eta, tau_s, lr; UOF: demo, ae)."""
+    names = sorted({n for c in curves for n in c["values"]})
+    wanted = {}
+    for spec in specs:
+        name, sep, values = spec.partition("=")
+        if not sep or name not in names or not values.strip():
+            fail(f"bad --select {spec!r}: use NAME=V1,V2,... with NAME in {', '.join(names)}")
+        wanted[name] = [v.strip() for v in values.split(",") if v.strip()]
 
-    try:
-        wanted = sweep.parse_grid(specs)
-    except ValueError as e:
-        fail(str(e).replace("--grid", "--select"))
-    keep = [c for c in curves if all(c["values"].get(n) in vs for n, vs in wanted.items())]
-    return set_labels(keep)
+    def matches(value, choices):
+        for choice in choices:
+            try:
+                if float(value) == float(choice):
+                    return True
+            except (TypeError, ValueError):
+                if str(value) == choice:
+                    return True
+        return False
+
+    return [c for c in curves if all(matches(c["values"].get(n), vs) for n, vs in wanted.items())]
 
 
 #: final test success of the authors' own final checkpoints (original-code-notes.md), A2 with

@@ -3,11 +3,13 @@
 # by side; re-running continues every run from its checkpoint up to EPOCHS (capped at the
 # task's thesis epochs), so long schedules run as back-to-back ≤ 10-minute calls:
 #   EPOCHS=20 bash bench/uof_figures.sh runs/uof      # first call; EPOCHS=40 … next call
-# Experiments (RUNS to pick some): fig5_4 (task 2, η ∈ {0, .25, .5, .75, 1}), fig5_5 (task 2, AE
-# vs plain ε-Gaussian), fig5_7 (task 2, separate training), fig5_8_uof1/hac1/uof2/hac2
-# (UOF vs HAC, tasks 1, 2), fig5_9_sep2/3/4 (separated high-level Qs, tasks 2–4; the universal
-# runs are fig5_4's η = 0.75 points and uni3/uni4).
-# Then e.g.: python eval.py runs/uof/fig5_4 --figure fig5_4.png
+# Experiments (RUNS to pick some): fig5_4 (task 2, η ∈ {0, .25, .5, .75, 1} with AE, and η 0.75
+# without AE: Fig. 5.4, 5.5, and the task-2 UOF curves of Fig. 5.8 and universal ones of 5.9, in
+# one program), fig5_7 (task 2, separate training), fig5_8_uof1/hac1/hac2 (UOF vs HAC, tasks 1,
+# 2), fig5_9_sep2/3/4 (separated high-level Qs, tasks 2–4) and uni3/uni4 (universal, tasks 3, 4).
+# Programs side by side share the GPU by time slices (no gain over one after the other).
+# Then e.g.: python eval.py runs/uof/fig5_4 --select ae=1 --figure fig5_4.png
+#            python eval.py runs/uof/fig5_4 --select demo=0.75 --figure fig5_5.png
 #            python eval.py runs/uof/fig5_8_* --panels --metric low_success --figure fig5_8_low.png
 set -euo pipefail
 OUT_DIR=${1:-runs/uof}
@@ -17,11 +19,10 @@ EXTRA=${EXTRA:-}
 TIMEOUT=${TIMEOUT:-}  # seconds: each run stops, checkpoint saved, after its last epoch to end within
                       # them (train.py --time-limit); a backstop SIGINT 150 s later, SIGKILL 30 s after
 declare -A CMD=(
-  [fig5_4]="uof --task 2 --grid demo=0,0.25,0.5,0.75,1"
-  [fig5_5]="uof --task 2 --grid ae=1,0"
+  [fig5_4]="uof --task 2 --grid demo=0,0.25,0.5,0.75,1 --also ae=0"
   [fig5_7]="uof --task 2 --mode separate --pretrain-epochs 300"
   [fig5_8_uof1]="uof --task 1" [fig5_8_hac1]="hac --task 1"
-  [fig5_8_uof2]="uof --task 2" [fig5_8_hac2]="hac --task 2"
+  [fig5_8_hac2]="hac --task 2"
   [fig5_9_sep2]="uof --task 2 --high separated" [fig5_9_sep3]="uof --task 3 --high separated"
   [fig5_9_uni3]="uof --task 3" [fig5_9_sep4]="uof --task 4 --high separated" [fig5_9_uni4]="uof --task 4"
 )

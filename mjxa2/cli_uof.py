@@ -51,6 +51,9 @@ def build_parser(experiment: str = "uof"):
     p.add_argument("--tau-s", type=float, default=0.3, help="success-rate Polyak rate τ_S ∈ (0, 1]")
     p.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
                    help="sweep demo (η) or ae (1/0) in one program")
+    p.add_argument("--also", action="append", default=[], metavar='"NAME=V1,V2 [NAME=...]"',
+                   help="more grid points in the same program, a Cartesian block of its own "
+                        "(repeatable), e.g. --grid demo=0,0.25,0.5,0.75,1 --also ae=0")
     p.add_argument("--seeds", type=int, default=3, help="seeds, run as one program")
     p.add_argument("--epochs", type=int, default=None, help="epochs (default: the authors')")
     p.add_argument("--pretrain-epochs", type=int, default=300,
@@ -118,23 +121,32 @@ def validate(args, experiment: str = "uof") -> dict:
     if args.buffer < 1:
         fail(f"--buffer must be >= 1, got {args.buffer:g}")
     grid = _grid(args.grid)
+    if any(not block.split() for block in args.also):
+        fail('--also takes a quoted block "NAME=V1,V2 [NAME=...]", got an empty one')
+    also = [_grid(block.split()) for block in args.also]
     if experiment == "hac":
         if args.mode != "parallel" or args.high != "universal":
             fail("hac trains both of its levels together: no --mode separate / --high separated")
-        if "ae" in grid or args.no_ae:
+        if any("ae" in block for block in (grid, *also)) or args.no_ae:
             fail("hac has no adaptive exploration to switch (constant ε-Gaussian); drop ae")
         if args.horizon < 1:
             fail(f"--horizon must be >= 1, got {args.horizon}")
     epochs = args.epochs or THESIS_EPOCHS.get(task, 301)
-    points = [dict(zip(grid, v)) for v in itertools.product(*grid.values())] or [{}]
-    members = [{"seed": s, "demo": pt.get("demo", args.demo),
-                "ae": bool(pt.get("ae", 0.0 if args.no_ae else 1.0))}
-               for pt in points for s in range(args.seeds)]
+    points = []   # (demo, ae) of --grid's points, then of each --also block's new ones
+    for block in (grid, *also):
+        for v in itertools.product(*block.values()):
+            pt = dict(zip(block, v))
+            point = (pt.get("demo", args.demo), bool(pt.get("ae", 0.0 if args.no_ae else 1.0)))
+            if point not in points:
+                points.append(point)
+    members = [{"seed": s, "demo": demo, "ae": ae} for demo, ae in points
+               for s in range(args.seeds)]
     extra = {"horizon": args.horizon} if experiment == "hac" else {}
     return {"experiment": experiment, "task": task, "mode": args.mode, "high": args.high,
             **extra, "epochs": epochs,
             "pretrain_epochs": args.pretrain_epochs if args.mode == "separate" else None,
-            "tau_s": args.tau_s, "grid": grid, "members": members,
+            "tau_s": args.tau_s, "grid": grid, **({"also": also} if also else {}),
+            "members": members,
             "run": {"cycles": args.cycles, "episodes": args.episodes,
                     "low_updates": args.updates, "high_updates": args.updates,
                     "batch_size": 128, "buffer_capacity": int(args.buffer), "her_k": 4,

@@ -78,6 +78,8 @@ def test_bad_input(capsys, argv, match):
     (["hac", "--horizon", "0"], "--horizon must be >= 1"),
     (["hac", "--task", "7"], "valid: 1, 2, 3, 4"),
     (["uof", "--time-limit", "-1"], "--time-limit must be >= 0 seconds"),
+    (["uof", "--also", ""], "--also takes a quoted block"),
+    (["hac", "--also", "ae=0"], "hac has no adaptive exploration"),
 ])
 def test_uof_bad_input(capsys, argv, match):
     fails(capsys, argv, match)
@@ -198,13 +200,14 @@ def test_time_limit_stops_before_an_epoch_that_would_overrun_it(tmp_path):
 
 def test_uof_run_stops_at_its_time_limit_and_resumes(tmp_path, capsys):
     """The UOF command line's loop end to end: a run whose time limit allows one epoch saves a
-    checkpoint after it and stops; --resume continues it to its last epoch."""
+    checkpoint after it and stops; --resume continues it to its last epoch; --also adds a
+    grid point, which eval.py --select picks."""
     from mjxa2 import io
 
     run = tmp_path / "uof"
     tiny = ["uof", "--task", "1", "--cycles", "1", "--episodes", "2", "--updates", "2",
             "--test-episodes", "2", "--buffer", "2000", "--seeds", "1", "--epochs", "2",
-            "--checkpoint-every", "5", "--quiet", "--out", str(run)]
+            "--checkpoint-every", "5", "--quiet", "--also", "demo=0.25", "--out", str(run)]
     assert train.main(tiny + ["--time-limit", "0.001"]) == 0
     out = capsys.readouterr().out
     assert "time limit 0.001 s" in out and "stopped after epoch 1" in out
@@ -214,6 +217,11 @@ def test_uof_run_stops_at_its_time_limit_and_resumes(tmp_path, capsys):
     rows = io.load_metrics(run)
     assert [r["epoch"] for r in rows] == [1, 2]
     assert {"success", "low_success", "env_steps"} <= set(rows[-1])
+    assert len(rows[-1]["success"]) == 2          # demo 0.75 and, from --also, 0.25
+    capsys.readouterr()
+    assert eval_cli.main([str(run), "--select", "demo=0.25", "--figure", str(tmp_path / "f.png")]) == 0
+    assert [l.split()[:2] for l in capsys.readouterr().out.splitlines()
+            if l.startswith("uof ")] == [["uof", "demo=0.25"]]
 
 
 def test_also_adds_grid_points_to_one_program(tmp_path, capsys):
