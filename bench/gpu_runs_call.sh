@@ -9,6 +9,11 @@ set -uo pipefail
 # a retry on the same warm machine loads the benches' compiled programs instead of compiling
 # them again (train.py does this by itself); a bench's compile time then shows the load
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/.jax_cache}
+# and a fresh machine starts from the compiled programs of an earlier session if they were
+# kept: copy the returned jax_cache.tgz to .gpu_cache/ here and carry .gpu_cache (git-ignored)
+if [[ -f .gpu_cache/jax_cache.tgz && ! -d "$JAX_COMPILATION_CACHE_DIR" ]]; then
+  mkdir -p "$JAX_COMPILATION_CACHE_DIR" && tar xzf .gpu_cache/jax_cache.tgz -C "$JAX_COMPILATION_CACHE_DIR"
+fi
 OUT=${OUT:-/tmp/out}
 SCRIPT=${SCRIPT:-bench/fig4_9_manipulation.sh}
 RUNS=${RUNS:-runs/$(basename "$SCRIPT" .sh)}
@@ -25,4 +30,7 @@ TIMEOUT=${RUN_S:-400} bash "$SCRIPT" "$RUNS"
 kill $smi
 # $OUT returns at most 8 files: the runs' configs, metrics and logs travel as one archive
 tar czf "$OUT/runs.tgz" --exclude='*.msgpack*' --exclude='*.npz' "$RUNS"
+# the compiled programs, if they fit what $OUT returns (16 MiB a file)
+tar czf "$OUT/jax_cache.tgz" -C "$JAX_COMPILATION_CACHE_DIR" . 2>/dev/null
+[[ $(stat -c %s "$OUT/jax_cache.tgz" 2>/dev/null || echo 0) -le 16000000 ]] || rm -f "$OUT/jax_cache.tgz"
 for f in "$RUNS"/*.log; do echo "$f"; tail -n 2 "$f"; done
