@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import itertools
 import sys
 import time
 from pathlib import Path
@@ -132,15 +131,10 @@ def validate(args, experiment: str = "uof") -> dict:
         if args.horizon < 1:
             fail(f"--horizon must be >= 1, got {args.horizon}")
     epochs = args.epochs or THESIS_EPOCHS.get(task, 301)
-    points = []   # (demo, ae) of --grid's points, then of each --also block's new ones
-    for block in (grid, *also):
-        for v in itertools.product(*block.values()):
-            pt = dict(zip(block, v))
-            point = (pt.get("demo", args.demo), bool(pt.get("ae", 0.0 if args.no_ae else 1.0)))
-            if point not in points:
-                points.append(point)
-    members = [{"seed": s, "demo": demo, "ae": ae} for demo, ae in points
-               for s in range(args.seeds)]
+    from mjxa2 import sweep
+    base = {"demo": args.demo, "ae": 0.0 if args.no_ae else 1.0}
+    members = [dict(m, ae=bool(m["ae"]))
+               for m in sweep.members(list(range(args.seeds)), grid, base, also)]
     extra = {"horizon": args.horizon} if experiment == "hac" else {}
     return {"experiment": experiment, "task": task, "mode": args.mode, "high": args.high,
             **extra, "epochs": epochs,
