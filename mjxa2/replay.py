@@ -119,7 +119,9 @@ def sample_rows(buf: Buffer, key: jax.Array, n: int):
     """``n`` rows uniformly over all valid rows: (slot, start, end, goal)."""
     total = buf.cum_rows[-1]
     u = _randint(key, (n,), 0, jnp.maximum(total, 1))
-    slot = jnp.searchsorted(buf.cum_rows, u, side="right").astype(jnp.int32)
+    # unrolled: no loop of ~log2(slots) tiny kernels per sample on the GPU (JAX's advice there)
+    slot = jnp.searchsorted(buf.cum_rows, u, side="right", method="scan_unrolled")
+    slot = slot.astype(jnp.int32)
     r = u - (buf.cum_rows[slot] - buf.n_rows[slot])
     return slot, buf.row_start[slot, r], buf.row_end[slot, r], buf.row_goal[slot, r]
 
