@@ -4,6 +4,7 @@ split, GPU memory and compile time for several seed counts in one program.
     python bench/train_throughput.py [--task block_stack] [--agent sac] [--seeds 1,8,32,64]
                                      [--cycles 10] [--out bench/results]
                                      [--substeps N] [--solver IT/LS] [--no-split]
+                                     [--no-presample]
 
 Each seed count runs the thesis schedule's epoch shape (16 episodes per cycle, 640 updates per
 cycle, 30 + 30 test episodes, buffer 1e6 per seed) with ``--cycles`` cycles per call instead of
@@ -74,6 +75,8 @@ def main(argv=None) -> int:
     p.add_argument("--substeps", type=int, default=None, help="physics steps per control step")
     p.add_argument("--solver", default=None, metavar="IT/LS", help="solver / line-search iterations")
     p.add_argument("--no-split", action="store_true", help="skip the collection-only program")
+    p.add_argument("--no-presample", action="store_true",
+                   help="draw each update's mini-batch inside the update scan (RunConfig.presample)")
     a = p.parse_args(argv)
     if a.task not in THESIS_EPOCHS:
         print(f"unknown task {a.task!r}; valid: {', '.join(THESIS_EPOCHS)}", file=sys.stderr)
@@ -93,6 +96,7 @@ def main(argv=None) -> int:
     cfg = (loop.RunConfig(cycles=1, episodes=2, updates_per_cycle=2, buffer_capacity=400,
                           test_episodes=2) if a.smoke
            else loop.RunConfig(cycles=a.cycles))
+    cfg = dataclasses.replace(cfg, presample=not a.no_presample)
     seeds = [1] if a.smoke else [int(x) for x in a.seeds.split(",")]
     dev = jax.devices()[0]
     card = dev.device_kind.replace(" ", "_") if dev.platform == "gpu" else "cpu"
@@ -104,6 +108,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     tag = "" if a.substeps is None and solver is None else \
         f"_s{env.scene.substeps}_{env.scene.iterations}-{env.scene.ls_iterations}"
+    tag += "_nopresample" if a.no_presample else ""
     path = out / f"train_throughput_{a.task}_{a.agent}_{card}{tag}.json"
     for s in seeds:
         r = measure(env, agent, cfg, s, THESIS_EPOCHS[a.task], split=not a.no_split)

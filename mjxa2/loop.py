@@ -65,6 +65,10 @@ class RunConfig:
     episodes, the subgoals given in order as in training, success_i = subgoal i reached (the
     notes' "demonstration-mode tests"); ``direct`` — each subgoal given alone from the start
     (a literal reading of thesis 4.3.1; see README for what it does to AE)"""
+    presample: bool = True
+    """draw the cycle's ``updates_per_cycle`` mini-batches in one batched call before the
+    updates instead of one per update: the same distribution (the buffer does not change during
+    the update phase), fewer small kernels per gradient step on a GPU"""
 
 
 @struct.dataclass
@@ -195,22 +199,30 @@ def make_train(env: GoalEnv, agent, cfg: RunConfig):
         seen = (jnp.arange(T + 1)[None, :] <= length[:, None]) & ~ro.faulted[:, None]
         agent_state = agent.observe(ts.agent, ro.obs, ro.achieved_goal, seen)
 
-        def update_block(st, keys):
+        sample = lambda k: replay.sample(buffer, k, cfg.batch_size, env.compute_reward,
+                                         cfg.her_strategy, cfg.her_k)
+
+        def update_block(st, xs):
             """``delay`` consecutive gradient steps; with a delayed actor (SAC) only the
             first of them updates it, decided at trace time (no wasted actor pass)."""
+            keys, batches = xs
             out = []
             for i in range(delay):
                 k_sample, k_update = jax.random.split(keys[i])
-                batch = replay.sample(buffer, k_sample, cfg.batch_size, env.compute_reward,
-                                      cfg.her_strategy, cfg.her_k)
+                batch = (sample(k_sample) if batches is None
+                         else jax.tree.map(lambda x: x[i], batches))
                 extra = {"delayed": i == 0} if delay > 1 else {}
                 st, m = agent.update(st, batch, k_update, **extra)
                 out.append((m["loss"], m["q"]))
             return st, jax.tree.map(lambda *x: jnp.stack(x), *out)
 
         keys = jax.random.split(k_upd, cfg.updates_per_cycle)
-        updated, (loss, q) = jax.lax.scan(update_block, agent_state,
-                                          keys.reshape(-1, delay, *keys.shape[1:]))
+        batches = None
+        if cfg.presample:
+            batches = jax.vmap(sample)(jax.vmap(lambda k: jax.random.split(k)[0])(keys))
+            batches = jax.tree.map(lambda x: x.reshape(-1, delay, *x.shape[1:]), batches)
+        updated, (loss, q) = jax.lax.scan(
+            update_block, agent_state, (keys.reshape(-1, delay, *keys.shape[1:]), batches))
         m = {"loss": loss, "q": q}
         # no gradient step while the buffer has no row yet (every episode so far faulted)
         agent_state = _where_tree(buffer.cum_rows[-1] > 0, updated, agent_state)

@@ -2,6 +2,8 @@
 ε-Gaussian and the SAC std scaling behave as Eq. 4.9–4.11 say, and both run vmapped in the
 loop on a continuous probe task."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -162,6 +164,24 @@ def test_sac_delayed_actor_blocks_match_the_per_step_rule():
         init, epoch = loop.vmapped(env, a, cfg)
         out.append(epoch(init(*sweep.member_inputs(ms)))[0].agent)
     assert int(out[0].steps[0]) == 12
+    for x, y in zip(jax.tree.leaves(out[0]), jax.tree.leaves(out[1])):
+        np.testing.assert_allclose(np.asarray(x, np.float64), np.asarray(y, np.float64),
+                                   rtol=1e-4, atol=1e-5)
+
+
+def test_presampled_batches_train_as_per_update_draws():
+    """Drawing a cycle's mini-batches in one batched call before the updates (the default)
+    trains exactly as drawing one per update: the buffer is fixed during the update phase and
+    each update keeps its own key (SAC: blocks of 2 steps, so the block layout is covered)."""
+    env = PointChain()
+    agent = sac.make_sac(env.obs_size, env.goal_size, env.action_size)
+    cfg = loop.RunConfig(cycles=2, episodes=4, updates_per_cycle=6, batch_size=16,
+                         buffer_capacity=1200, test_episodes=4)
+    ms = sweep.members([5], {}, {"variant": "adae", "eta": 0.75, "tau_s": 0.3, "lr": 1e-3})
+    out = []
+    for presample in (True, False):
+        init, epoch = loop.vmapped(env, agent, dataclasses.replace(cfg, presample=presample))
+        out.append(epoch(init(*sweep.member_inputs(ms)))[0].agent)
     for x, y in zip(jax.tree.leaves(out[0]), jax.tree.leaves(out[1])):
         np.testing.assert_allclose(np.asarray(x, np.float64), np.asarray(y, np.float64),
                                    rtol=1e-4, atol=1e-5)
