@@ -1,8 +1,7 @@
 #!/usr/bin/env bash
 # One ≤ 10-minute GPU call of loop-speed A/B tests and the seed rows (BlockStack A2-SAC, the
 # thesis epoch shape, 2 cycles + test, --no-split, --substeps 6 --solver 2/4 unless said):
-#   1. 32 seeds, the code as it is (mini-batches presampled per cycle, unrolled row search,
-#      stacked twin-critic heads);
+#   1. 32 seeds, the code as it is;
 #   2. 32 seeds, the code of an earlier commit, checked out (git-ignored) in .before/:
 #        rm -rf .before && mkdir .before && git archive BEFORE mjxa2 envs_mjx \
 #          bench/train_throughput.py bench/common.py | tar -x -C .before

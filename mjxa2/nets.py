@@ -5,7 +5,6 @@ from __future__ import annotations
 from typing import Callable, Sequence
 
 import flax.linen as nn
-import jax
 import jax.numpy as jnp
 
 orthogonal = nn.initializers.orthogonal
@@ -54,34 +53,13 @@ class GaussianActor(nn.Module):
         return mean, jnp.clip(log_std, *self.log_std_range)
 
 
-def _stacked(init: Callable, n: int) -> Callable:
-    """``n`` independent draws of ``init`` stacked on a leading axis (one QR per head, not a
-    batched one: see loop.vmapped on batched QR decompositions on the CPU)."""
-    def draw(key, shape, dtype=jnp.float32):
-        return jnp.stack([init(k, shape[1:], dtype) for k in jax.random.split(key, n)])
-    return draw
-
-
 class TwinCritic(nn.Module):
-    """Two independent Q(s, g, a) heads on ``[obs ‖ goal ‖ action]``; returns ``(..., 2)``.
-
-    The heads are computed together — each layer's weights stacked as ``(2, in, out)`` — so a
-    layer is one batched matmul for both heads instead of two (half the small kernels of an
-    update on a GPU); each head is the ReLU MLP of :class:`MLP`."""
+    """Two independent Q(s, g, a) heads on ``[obs ‖ goal ‖ action]``; returns ``(..., 2)``."""
 
     hidden: Sequence[int]
-    heads: int = 2
 
     @nn.compact
     def __call__(self, x, action):
-        h = jnp.concatenate([x, action], axis=-1)
-        init = _stacked(orthogonal(jnp.sqrt(2.0)), self.heads)
-        sizes = (*self.hidden, 1)
-        for i, size in enumerate(sizes):
-            kernel = self.param(f"kernel_{i}", init, (self.heads, h.shape[-1], size))
-            bias = self.param(f"bias_{i}", nn.initializers.zeros, (self.heads, size))
-            h = (jnp.einsum("...i,hio->...ho", h, kernel) if i == 0
-                 else jnp.einsum("...hi,hio->...ho", h, kernel)) + bias
-            if i < len(sizes) - 1:
-                h = nn.relu(h)
-        return h[..., 0]
+        xa = jnp.concatenate([x, action], axis=-1)
+        qs = [MLP(self.hidden, 1, orthogonal(jnp.sqrt(2.0)))(xa)[..., 0] for _ in range(2)]
+        return jnp.stack(qs, axis=-1)

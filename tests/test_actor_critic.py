@@ -13,7 +13,6 @@ from flax import struct
 from envs_mjx.core import GoalEnv, State
 from mjxa2 import explore, loop, sweep
 from mjxa2.agents import ddpg, sac
-from mjxa2.nets import TwinCritic
 from mjxa2.replay import Transition
 
 MAKERS = {"ddpg": ddpg.make_ddpg, "sac": sac.make_sac}
@@ -187,18 +186,3 @@ def test_presampled_batches_train_as_per_update_draws():
         np.testing.assert_allclose(np.asarray(x, np.float64), np.asarray(y, np.float64),
                                    rtol=1e-4, atol=1e-5)
 
-
-def test_twin_critic_heads_are_two_independent_mlps():
-    """The stacked twin critic computes, per head, the plain ReLU MLP of its own weights."""
-    critic = TwinCritic((16, 8))
-    x, a = jax.random.normal(jax.random.PRNGKey(0), (6, 5)), jnp.ones((6, 2))
-    params = critic.init(jax.random.PRNGKey(1), x, a)["params"]
-    q = critic.apply({"params": params}, x, a)
-    assert q.shape == (6, 2)
-    for j in range(2):
-        h = jnp.concatenate([x, a], axis=-1)
-        for i in range(3):
-            h = h @ params[f"kernel_{i}"][j] + params[f"bias_{i}"][j]
-            h = jax.nn.relu(h) if i < 2 else h
-        np.testing.assert_allclose(np.asarray(h[:, 0]), np.asarray(q[:, j]), rtol=1e-5, atol=1e-5)
-    assert not np.allclose(params["kernel_1"][0], params["kernel_1"][1])  # own initial weights
