@@ -185,4 +185,3 @@ def test_presampled_batches_train_as_per_update_draws():
     for x, y in zip(jax.tree.leaves(out[0]), jax.tree.leaves(out[1])):
         np.testing.assert_allclose(np.asarray(x, np.float64), np.asarray(y, np.float64),
                                    rtol=1e-4, atol=1e-5)
-
