@@ -201,6 +201,11 @@ def make_train(env: GoalEnv, agent, cfg: RunConfig):
 
         sample = lambda k: replay.sample(buffer, k, cfg.batch_size, env.compute_reward,
                                          cfg.her_strategy, cfg.her_k)
+        k_sample, k_update = jnp.swapaxes(
+            jax.vmap(jax.random.split)(jax.random.split(k_upd, cfg.updates_per_cycle)), 0, 1)
+        # presample: every mini-batch drawn at once; else each update draws its own from its key
+        drawn = jax.vmap(sample)(k_sample) if cfg.presample else k_sample
+        blocks = lambda x: x.reshape(-1, delay, *x.shape[1:])
 
         def update_block(st, xs):
             """``delay`` consecutive gradient steps; with a delayed actor (SAC) only the
@@ -208,21 +213,15 @@ def make_train(env: GoalEnv, agent, cfg: RunConfig):
             keys, batches = xs
             out = []
             for i in range(delay):
-                k_sample, k_update = jax.random.split(keys[i])
-                batch = (sample(k_sample) if batches is None
-                         else jax.tree.map(lambda x: x[i], batches))
+                batch = (jax.tree.map(lambda x: x[i], batches) if cfg.presample
+                         else sample(batches[i]))
                 extra = {"delayed": i == 0} if delay > 1 else {}
-                st, m = agent.update(st, batch, k_update, **extra)
+                st, m = agent.update(st, batch, keys[i], **extra)
                 out.append((m["loss"], m["q"]))
             return st, jax.tree.map(lambda *x: jnp.stack(x), *out)
 
-        keys = jax.random.split(k_upd, cfg.updates_per_cycle)
-        batches = None
-        if cfg.presample:
-            batches = jax.vmap(sample)(jax.vmap(lambda k: jax.random.split(k)[0])(keys))
-            batches = jax.tree.map(lambda x: x.reshape(-1, delay, *x.shape[1:]), batches)
         updated, (loss, q) = jax.lax.scan(
-            update_block, agent_state, (keys.reshape(-1, delay, *keys.shape[1:]), batches))
+            update_block, agent_state, (blocks(k_update), jax.tree.map(blocks, drawn)))
         m = {"loss": loss, "q": q}
         # no gradient step while the buffer has no row yet (every episode so far faulted)
         agent_state = _where_tree(buffer.cum_rows[-1] > 0, updated, agent_state)
