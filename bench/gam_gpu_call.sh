@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# One ≤ 10-minute GPU call of thesis Fig. 6.6 / 6.7 (issue 5): bench/gam_tables.sh for each of
+# HOOKS as its own process, side by side (one variation's compiling overlaps another's GPU
+# work), each stopped after RUN_S seconds; then every variation's configs, metrics, logs and
+# tables (one archive, gam.tgz) and a GPU utilisation trace to $OUT. Stages already finished
+# are skipped, so a call cut short can be repeated on the warm machine. THROUGHPUT="3C,4C"
+# also runs bench/gam_throughput.py for those variations beside them.
+#   OUT=$OUT RUN_S=480 HOOKS="2C 3C" ARGS_DATA=… ARGS_POLICY=… bash bench/gam_gpu_call.sh
+set -uo pipefail
+export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/.jax_cache}
+OUT=${OUT:-/tmp/out}
+RUNS=${RUNS:-runs/gam_gpu}
+HOOKS=${HOOKS:-"2C 3C 4C 3C+ 3S"}
+mkdir -p "$OUT" "$RUNS"
+nvidia-smi --query-gpu=name,driver_version --format=csv,noheader 2>/dev/null | tee "$OUT/card.txt"
+nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv -l 15 > "$OUT/smi.csv" 2>/dev/null &
+smi=$!
+n=$(wc -w <<< "$HOOKS"); [[ -n ${THROUGHPUT:-} ]] && n=$((n + 1))
+export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-$(python -c "print(round(0.9 / $n, 3))")}
+t0=$(date +%s)
+pids=()
+for h in $HOOKS; do
+  HOOKS=$h timeout -k 20 "${RUN_S:-480}" bash bench/gam_tables.sh "$RUNS" > "$RUNS/$h.call.log" 2>&1 &
+  pids+=($!)
+done
+if [[ -n ${THROUGHPUT:-} ]]; then
+  timeout -k 20 "${RUN_S:-480}" python bench/gam_throughput.py --hooks "$THROUGHPUT" \
+    --scenes "${TP_SCENES:-256}" --grasps "${TP_GRASPS:-1024}" --out "$OUT" > "$OUT/throughput.log" 2>&1 &
+  pids+=($!)
+fi
+wait "${pids[@]}"
+echo "wall $(( $(date +%s) - t0 )) s" | tee "$OUT/wall.txt"
+kill $smi 2>/dev/null
+# the tables of everything finished so far (this call's and earlier calls' on this machine)
+python eval.py "$RUNS"/*/slm "$RUNS"/*/hm "$RUNS"/*/cm --gam --figure "$OUT/gam_gpu.png" \
+  > "$RUNS/tables.txt" 2>&1
+cp "$RUNS/tables.txt" "$OUT/"
+tar czf "$OUT/gam.tgz" --exclude='*.msgpack*' --exclude='*.npz' "$RUNS"
+cat "$RUNS/tables.txt"
+for f in "$RUNS"/*/*.log; do echo "== $f"; tail -n 3 "$f" | cut -c1-300; done
