@@ -10,7 +10,8 @@ trained policy (the first seed/member of its checkpoint) headless with MuJoCo an
 ``RUN/video.gif``, the desired block positions drawn as translucent boxes.
 
 ``python eval.py GAM_RUN [...] --gam`` prints and draws thesis Fig. 6.6 / 6.7 from
-``train.py gam`` runs (:mod:`mjxa2.gam_report`).
+``train.py gam`` runs (:mod:`mjxa2.gam_report`), and the DQNs' training curves beside them
+(``FIGURE_training.png``).
 """
 
 from __future__ import annotations
@@ -290,6 +291,9 @@ def gam(args) -> int:
     figure = Path(args.figure or "gam.png")
     gam_report.plot(runs, figure, args.title)
     print(f"figure: {figure}")
+    curves = figure.with_name(f"{figure.stem}_training{figure.suffix}")
+    if gam_report.plot_training(runs, curves, args.title):
+        print(f"training curves: {curves}")
     return 0
 
 

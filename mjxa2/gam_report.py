@@ -6,6 +6,8 @@
   DQN seeds; a run from before that record falls back on the GAP labels' rates, first seed).
 * Fig. 6.7 — CM with MAGF strategies I, II, III on the held-out grasps (``metrics.json`` →
   ``filter``): the same three rates on the kept grasps and the share discarded.
+* Training curves — the DQN's separation rate in its own (ε-greedy) training episodes over env
+  steps (``policy_metrics.jsonl``), per variation and action set, SLM's greedy rate beside it.
 """
 
 from __future__ import annotations
@@ -32,8 +34,11 @@ def load(run: Path) -> dict:
         lr = metrics["gap"]["label_rate"]
         rec = {k: [lr[k]] for k in ("separated", "dropped", "movement")}
         rec["grasps"] = metrics["gap"]["grasps"]
+    curve = run / "policy_metrics.jsonl"
+    epochs = ([json.loads(line) for line in curve.read_text().splitlines() if line.strip()]
+              if curve.exists() else [])
     return {"hooks": config["hooks"], "actions": actions, "name": run.name, "recorded": rec,
-            "filter": metrics.get("filter")}
+            "filter": metrics.get("filter"), "epochs": epochs}
 
 
 def _ms(values) -> str:
@@ -134,3 +139,40 @@ def plot(runs: list[dict], path: Path, title: str | None = None) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def plot_training(runs: list[dict], path: Path, title: str | None = None) -> bool:
+    """One panel per variation: each trained action set's training-episode separation rate
+    over env steps (mean over the DQN seeds, min–max shaded), SLM's greedy rate on the
+    recorded grasps as a dashed line. False (nothing drawn) where no run has curves."""
+    trained = [r for r in runs if r["epochs"]]
+    if not trained:
+        return False
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    hooks = sorted({r["hooks"] for r in trained}, key=lambda h: HOOKS_ORDER.get(h, 9))
+    fig, axes = plt.subplots(1, len(hooks), figsize=(4 * len(hooks), 3.2), squeeze=False)
+    for ax, h in zip(axes[0], hooks):
+        for r in sorted((r for r in trained if r["hooks"] == h),
+                        key=lambda r: ORDER.get(r["actions"], 9)):
+            steps = np.array([np.mean(e["env_steps"]) for e in r["epochs"]])
+            sep = np.array([np.atleast_1d(e["separated"]) for e in r["epochs"]], float)
+            colour = f"C{ORDER.get(r['actions'], 0)}"
+            ax.plot(steps, sep.mean(1), color=colour, label=r["actions"].upper())
+            ax.fill_between(steps, sep.min(1), sep.max(1), color=colour, alpha=0.25)
+        for r in runs:
+            if r["hooks"] == h and r["actions"] == "slm" and r["recorded"]:
+                ax.axhline(np.mean(r["recorded"]["separated"]), color="C0", ls="--",
+                           label="SLM (greedy)")
+        ax.set_title(f"{h}: training episodes", fontsize=9)
+        ax.set_xlabel("env steps per seed")
+        ax.set_ylabel("separation rate")
+        ax.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return True

@@ -86,6 +86,10 @@ def test_eval_gam_tables(tmp_path, capsys):
                                         "dropped": None, "movement": None},
                                  "III": {"kept": 5, "discarded": 0.5, **rates}}
         (run / "metrics.json").write_text(json.dumps(metrics))
+        if acts == "cm":
+            (run / "policy_metrics.jsonl").write_text("".join(
+                json.dumps({"epoch": e, "env_steps": [100 * e] * 2, "separated": [0.5, 0.6]}) + "\n"
+                for e in (1, 2)))
         runs.append(str(run))
     fig = tmp_path / "gam.png"
     assert eval_cli.main([*runs, "--gam", "--figure", str(fig)]) == 0
@@ -94,6 +98,7 @@ def test_eval_gam_tables(tmp_path, capsys):
     assert out.index("SLM") < out.index("CM ")                  # action sets in thesis order
     assert "Fig. 6.7" in out and "1.000" in out and "—" in out  # II kept nothing
     assert fig.stat().st_size > 0
+    assert "training curves:" in out and (tmp_path / "gam_training.png").stat().st_size > 0
 
 
 def test_stage_inputs_and_outputs_are_checked(capsys, tmp_path):
