@@ -161,7 +161,8 @@ def validate(args) -> dict:
                 "buffer_capacity": int(args.buffer), "her_strategy": args.her,
                 "her_k": args.her_k, "test_episodes": args.test_episodes,
                 "success_average": args.success_average,
-                "extrapolate": not args.no_extrapolation, "subgoal_eval": args.subgoal_eval},
+                "extrapolate": not args.no_extrapolation, "subgoal_eval": args.subgoal_eval,
+                "presample": True},        # the cycle's mini-batches drawn at once (RunConfig)
         "checkpoint_every": args.checkpoint_every,
         **({"physics": physics} if physics else {}),
     }
@@ -195,6 +196,7 @@ def resolve_out(args, config: dict) -> Path:
         if not has_run or not io.has_checkpoint(out):
             fail(f"--resume: no run with a checkpoint in {out}")
         old = io.load_config(out)
+        old.get("run", {}).setdefault("presample", True)   # recorded since session 9, always on
         diff = sorted(k for k in set(old) | set(config)
                       if k not in _RESUMABLE and k not in ("env", "agent_config", "versions")
                       and io.to_jsonable(old.get(k)) != io.to_jsonable(config.get(k)))

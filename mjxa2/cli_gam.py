@@ -6,7 +6,8 @@ the GAM pipeline of thesis ch. 6 (Algorithm 3), one stage at a time or all four 
   to train) on the recorded grasps, ``--seeds`` seeds in one program → ``policy.msgpack``,
   ``policy_metrics.jsonl``;
 * ``gap``: every recorded grasp labelled by the greedy policy of the first seed
-  (:meth:`envs_mjx.hook_manip.HookManip.label_grasps`) → ``labels.npz``; GAP
+  (:meth:`envs_mjx.hook_manip.HookManip.label_grasps`) → ``labels.npz`` (the policy stage's
+  evaluation saves them; a policy trained before that is run again here); GAP
   (:func:`mjxa2.gap.train`) fitted on the grasps of ``1 − --test-split`` of the scenes →
   ``gap.msgpack``; held-out AUCs of the separation / drop heads and the movement MAE;
 * ``evaluate`` (not part of ``all``): the trained policy's seeds run again from every recorded
@@ -315,7 +316,7 @@ def stage_policy(out: Path, config: dict, log) -> dict:
     if manip.num_actions == 0:                              # SLM: the lift alone
         (out / POLICY).write_bytes(b"")
         result = {"actions": "slm", "trained": False,
-                  "recorded": _evaluate(config, manip, arrays, None, None, log)}
+                  "recorded": _evaluate(config, manip, arrays, None, None, log, out)}
         _update_json(out / METRICS, "policy", result)
         return result
     if len(arrays["hook"]) == 0:
@@ -346,16 +347,17 @@ def stage_policy(out: Path, config: dict, log) -> dict:
     result = {"actions": pcfg["actions"], "trained": True, "epochs": n_epochs,
               "env_steps": np.asarray(ts.env_steps), "updates": np.asarray(ts.agent.updates),
               "final": {k: v for k, v in m.items()}, "wall_train_s": round(time.time() - t0, 2),
-              "recorded": _evaluate(config, manip, arrays, agent, ts.agent, log)}
+              "recorded": _evaluate(config, manip, arrays, agent, ts.agent, log, out)}
     result["wall_s"] = round(time.time() - t0, 2)
     _update_json(out / METRICS, "policy", result)
     return result
 
 
-def _evaluate(config: dict, manip, arrays: dict, agent, states, log) -> dict:
+def _evaluate(config: dict, manip, arrays: dict, agent, states, log, out: Path | None) -> dict:
     """Thesis Fig. 6.6's numbers: each seed's greedy policy (SLM: the lift alone) run once from
     every recorded grasp → per-seed separation (success) rate, drop rate and mean movement of
-    the other hooks (m)."""
+    the other hooks (m). With ``out``, the first seed's per-grasp outcomes are saved there as
+    the GAP labels (``labels.npz``), so the gap stage need not simulate them again."""
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -375,6 +377,9 @@ def _evaluate(config: dict, manip, arrays: dict, agent, states, log) -> dict:
     res = {k: [float(np.mean(np.asarray(getattr(lab, k)))) for lab in labels]
            for k in ("separated", "dropped", "movement")}
     res["grasps"] = int(len(arrays["hook"]))
+    if out is not None:                     # the first seed's outcomes are GAP's labels
+        np.savez_compressed(out / LABELS, **{k: np.asarray(v) for k, v in labels[0]._asdict().items()})
+        res["labels"] = LABELS
     res["wall_s"] = round(time.time() - t, 2)
     log(f"greedy {manip.cfg.action_set} on {res['grasps']} recorded grasps: separated "
         f"{np.mean(res['separated']):.3f}, dropped {np.mean(res['dropped']):.3f}, movement "
@@ -396,7 +401,7 @@ def stage_evaluate(out: Path, config: dict, log) -> dict:
         template = jax.eval_shape(jax.vmap(agent.init),
                                   jax.random.split(jax.random.PRNGKey(0), pcfg["seeds"]))
         states = serialization.from_bytes(template, (out / POLICY).read_bytes())
-    rec = _evaluate(config, manip, arrays, agent, states, log)
+    rec = _evaluate(config, manip, arrays, agent, states, log, out)
     metrics = json.loads((out / METRICS).read_text()) if (out / METRICS).exists() else {}
     _update_json(out / METRICS, "policy", {**metrics.get("policy", {}), "recorded": rec})
     return rec
@@ -433,15 +438,23 @@ def stage_gap(out: Path, config: dict, log) -> dict:
     if len(arrays["hook"]) == 0:
         fail(f"{out / GRASPS} holds no grasp to label")
     t0 = time.time()
-    policy = _load_policy(out, manip, pcfg)
-    grasps = gam_data.restart_grasps(arrays)
-    task = gam_data.FromRestart(manip)
-    lab = _jit(config, lambda g: task.label_grasps(policy, g, min(gcfg["label_batch"],
-                                                              len(arrays["hook"]))))(grasps)
-    lab = {k: np.asarray(v) for k, v in lab._asdict().items()}
-    np.savez_compressed(out / LABELS, **lab)
+    metrics = json.loads((out / METRICS).read_text()) if (out / METRICS).exists() else {}
+    saved = metrics.get("policy", {}).get("recorded", {}).get("labels") == LABELS
+    if saved and (out / LABELS).exists():   # the policy stage's evaluation, first seed
+        with np.load(out / LABELS) as z:
+            lab = {k: z[k] for k in z.files}
+        saved = len(lab["separated"]) == len(arrays["hook"])
+    if not saved:                           # a policy evaluated before it saved its labels
+        policy = _load_policy(out, manip, pcfg)
+        grasps = gam_data.restart_grasps(arrays)
+        task = gam_data.FromRestart(manip)
+        lab = _jit(config, lambda g: task.label_grasps(policy, g, min(gcfg["label_batch"],
+                                                                  len(arrays["hook"]))))(grasps)
+        lab = {k: np.asarray(v) for k, v in lab._asdict().items()}
+        np.savez_compressed(out / LABELS, **lab)
     t_label = time.time() - t0
-    log(f"labelled {len(lab['separated'])} grasps in {t_label:.1f} s: separated "
+    log(f"{'labels of the policy stage' if saved else 'labelled'}: {len(lab['separated'])} "
+        f"grasps in {t_label:.1f} s: separated "
         f"{lab['separated'].mean():.3f}, dropped {lab['dropped'].mean():.3f}, movement "
         f"{lab['movement'].mean():.4f} m")
     train, test = _split(arrays["scene"], gcfg["test_split"], config["seed"])
