@@ -378,7 +378,8 @@ def _evaluate(config: dict, manip, arrays: dict, agent, states, log, out: Path |
            for k in ("separated", "dropped", "movement")}
     res["grasps"] = int(len(arrays["hook"]))
     if out is not None:                     # the first seed's outcomes are GAP's labels
-        np.savez_compressed(out / LABELS, **{k: np.asarray(v) for k, v in labels[0]._asdict().items()})
+        first = {k: np.asarray(v) for k, v in labels[0]._asdict().items()}
+        np.savez_compressed(out / LABELS, **first)
         res["labels"] = LABELS
     res["wall_s"] = round(time.time() - t, 2)
     log(f"greedy {manip.cfg.action_set} on {res['grasps']} recorded grasps: separated "
