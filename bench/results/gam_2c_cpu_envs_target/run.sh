@@ -1,5 +1,5 @@
 set -u
-cd /work/main
+# run from the repository root: bash bench/results/gam_2c_cpu_envs_target/run.sh
 R=runs/stale
 python train.py gam --hooks 2C --stage data --out $R/data --scenes 64 --chunk 32 --stab-chunk 128 > $R/data.log 2>&1 || exit 1
 P="--steps 20000 --seeds 2 --buffer 20000 --warmup 500 --epsilon-steps 10000"
