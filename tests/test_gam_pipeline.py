@@ -101,6 +101,39 @@ def test_eval_gam_tables(tmp_path, capsys):
     assert "training curves:" in out and (tmp_path / "gam_training.png").stat().st_size > 0
 
 
+def test_gap_stage_takes_the_policy_stage_labels(tmp_path, monkeypatch):
+    """The gap stage fits GAP on the labels the policy stage's evaluation saved (no second
+    simulation); without that record it labels the grasps itself."""
+    n = 24
+    rng = np.random.default_rng(0)
+    arrays = {"tip": rng.normal(size=(n, 3)).astype(np.float32),
+              "rot": np.broadcast_to(np.eye(3, dtype=np.float32), (n, 3, 3)).copy(),
+              "feature": rng.normal(size=(n, 256)).astype(np.float32),
+              "hook": np.zeros(n, np.int32), "scene": np.arange(n) // 4}
+    gam_data.save(tmp_path / cli_gam.GRASPS, arrays,
+                  gam_data.dataset_config("2C", 6, gam_data.RecordConfig(), 0), {})
+    sep = (np.arange(n) % 3 == 0)
+    np.savez_compressed(tmp_path / cli_gam.LABELS, separated=sep, dropped=~sep,
+                        movement=np.full(n, 0.02, np.float32))
+    (tmp_path / cli_gam.METRICS).write_text(json.dumps(
+        {"policy": {"recorded": {"labels": cli_gam.LABELS, "grasps": n}}}))
+    (tmp_path / "config.json").write_text(json.dumps({"hooks": "2C", "policy": {
+        "actions": "cm", "seeds": 1, "hidden": [8]}}))
+    config = {"seed": 0, "record": {"fast_compile": True}, "policy": {},
+              "gap": {"steps": 5, "batch": 8, "hidden": [8], "test_split": 0.25,
+                      "label_batch": 8}}
+
+    def no_simulation(*args):
+        raise AssertionError("the grasps were simulated again")
+    monkeypatch.setattr(cli_gam, "_load_policy", no_simulation)
+    res = cli_gam.stage_gap(tmp_path, config, lambda *a: None)
+    assert res["label_rate"]["separated"] == pytest.approx(sep.mean())
+    assert res["wall_label_s"] < 1.0
+    (tmp_path / cli_gam.METRICS).write_text(json.dumps({"policy": {"recorded": {"grasps": n}}}))
+    with pytest.raises(AssertionError, match="simulated again"):
+        cli_gam.stage_gap(tmp_path, config, lambda *a: None)
+
+
 def test_stage_inputs_and_outputs_are_checked(capsys, tmp_path):
     code, err = run_cli(capsys, "--stage", "data")
     assert code == 2 and "--out DIR is required" in err
