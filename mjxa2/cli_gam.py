@@ -440,8 +440,9 @@ def stage_gap(out: Path, config: dict, log) -> dict:
         fail(f"{out / GRASPS} holds no grasp to label")
     t0 = time.time()
     metrics = json.loads((out / METRICS).read_text()) if (out / METRICS).exists() else {}
-    saved = metrics.get("policy", {}).get("recorded", {}).get("labels") == LABELS
-    if saved and (out / LABELS).exists():   # the policy stage's evaluation, first seed
+    saved = (metrics.get("policy", {}).get("recorded", {}).get("labels") == LABELS
+             and (out / LABELS).exists())
+    if saved:                               # the policy stage's evaluation, first seed
         with np.load(out / LABELS) as z:
             lab = {k: z[k] for k in z.files}
         saved = len(lab["separated"]) == len(arrays["hook"])

@@ -129,8 +129,13 @@ def test_gap_stage_takes_the_policy_stage_labels(tmp_path, monkeypatch):
     res = cli_gam.stage_gap(tmp_path, config, lambda *a: None)
     assert res["label_rate"]["separated"] == pytest.approx(sep.mean())
     assert res["wall_label_s"] < 1.0
+    metrics = (tmp_path / cli_gam.METRICS).read_text()
     (tmp_path / cli_gam.METRICS).write_text(json.dumps({"policy": {"recorded": {"grasps": n}}}))
-    with pytest.raises(AssertionError, match="simulated again"):
+    with pytest.raises(AssertionError, match="simulated again"):   # a file, but no record
+        cli_gam.stage_gap(tmp_path, config, lambda *a: None)
+    (tmp_path / cli_gam.METRICS).write_text(metrics)
+    (tmp_path / cli_gam.LABELS).unlink()
+    with pytest.raises(AssertionError, match="simulated again"):   # a record, but no file
         cli_gam.stage_gap(tmp_path, config, lambda *a: None)
 
 
