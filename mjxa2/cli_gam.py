@@ -4,7 +4,8 @@ the GAM pipeline of thesis ch. 6 (Algorithm 3), one stage at a time or all four 
 * ``data``: record the grasp data set (:func:`mjxa2.gam_data.record`) → ``grasps.npz``;
 * ``policy``: the manipulation DQN (:mod:`mjxa2.gam`; ``--actions cm|hm|slm``, SLM has nothing
   to train) on the recorded grasps, ``--seeds`` seeds in one program → ``policy.msgpack``,
-  ``policy_metrics.jsonl``;
+  ``policy_metrics.jsonl``; a run stopped mid-way resumes from its last finished epoch
+  (``policy_partial.msgpack``, kept until the policy is saved) when run again with the same options;
 * ``gap``: every recorded grasp labelled by the greedy policy of the first seed
   (:meth:`envs_mjx.hook_manip.HookManip.label_grasps`) → ``labels.npz`` (the policy stage's
   evaluation saves them; a policy trained before that is run again here); GAP
@@ -48,6 +49,7 @@ EXTRA_STAGES = ("evaluate",)                    # not part of "all"
 ACTIONS = ("cm", "hm", "slm")
 GRASPS, POLICY, LABELS, GAP, METRICS = ("grasps.npz", "policy.msgpack", "labels.npz",
                                         "gap.msgpack", "metrics.json")
+PARTIAL = "policy_partial.msgpack"      # the policy stage's last finished epoch (resume)
 NEEDS = {"data": (), "policy": (GRASPS,), "gap": (GRASPS, POLICY), "filter": (GRASPS, LABELS, GAP),
          "evaluate": (GRASPS, POLICY)}
 
@@ -328,12 +330,19 @@ def stage_policy(out: Path, config: dict, log) -> dict:
     per_epoch = pcfg["envs"] * manip.episode_steps * pcfg["iterations"]
     n_epochs = max(1, -(-pcfg["steps"] // per_epoch))
     keys = jax.random.split(jax.random.PRNGKey(config["seed"] + 1), pcfg["seeds"])
-    ts = jax.device_put(jax.jit(jax.vmap(init))(keys), jax.devices()[0])
-    run = jax.jit(jax.vmap(epoch, in_axes=(0, None)))     # long-running: always optimised
+    ts = jax.jit(jax.vmap(init))(keys)
     path = out / "policy_metrics.jsonl"
-    path.unlink(missing_ok=True)
+    options = {"policy": pcfg, "seed": config["seed"]}
+    done, ts, wall0 = load_partial(out, options, ts)
+    if done:
+        log(f"policy: resumed after epoch {done}/{n_epochs} ({out / PARTIAL})")
+    else:
+        path.unlink(missing_ok=True)
+    t0 -= wall0
+    ts = jax.device_put(ts, jax.devices()[0])
+    run = jax.jit(jax.vmap(epoch, in_axes=(0, None)))     # long-running: always optimised
     from mjxa2 import io
-    for e in range(n_epochs):
+    for e in range(done, n_epochs):
         ts, m = run(ts, grasps)
         m = {k: np.asarray(v).mean(axis=-1) for k, v in jax.device_get(m).items()}
         row = {"epoch": e + 1, "env_steps": np.asarray(ts.env_steps),
@@ -343,7 +352,10 @@ def stage_policy(out: Path, config: dict, log) -> dict:
         log(f"policy epoch {e + 1}/{n_epochs}: env steps {int(np.mean(ts.env_steps))}, "
             f"separated {np.mean(m['separated']):.3f}, dropped {np.mean(m['dropped']):.3f}, "
             f"return {np.mean(m['return']):.2f}")
+        if e + 1 < n_epochs:
+            save_partial(out, options, e + 1, ts, time.time() - t0)
     (out / POLICY).write_bytes(serialization.to_bytes(jax.device_get(ts.agent)))
+    (out / PARTIAL).unlink(missing_ok=True)
     result = {"actions": pcfg["actions"], "trained": True, "epochs": n_epochs,
               "env_steps": np.asarray(ts.env_steps), "updates": np.asarray(ts.agent.updates),
               "final": {k: v for k, v in m.items()}, "wall_train_s": round(time.time() - t0, 2),
@@ -351,6 +363,40 @@ def stage_policy(out: Path, config: dict, log) -> dict:
     result["wall_s"] = round(time.time() - t0, 2)
     _update_json(out / METRICS, "policy", result)
     return result
+
+
+def save_partial(out: Path, options: dict, epochs: int, ts, wall_s: float) -> None:
+    """The policy stage's whole training state (networks, optimiser, buffer, RNG) after
+    ``epochs`` epochs, with the options it was trained under (policy options, seed); written atomically, so a run
+    killed at any moment (a GPU call's time limit) resumes from its last finished epoch."""
+    import jax
+    from flax import serialization
+    head = json.dumps({"epochs": epochs, "wall_s": round(wall_s, 2), "options": options}).encode()
+    tmp = out / (PARTIAL + ".tmp")
+    tmp.write_bytes(len(head).to_bytes(8, "little") + head
+                    + serialization.to_bytes(jax.device_get(ts)))
+    tmp.replace(out / PARTIAL)
+
+
+def load_partial(out: Path, options: dict, template):
+    """``(epochs done, state, wall s)`` from :func:`save_partial`'s file when it was written
+    under the same ``options``; else ``(0, template, 0.0)`` (a fresh start). The metrics
+    file keeps the rows of the epochs done."""
+    from flax import serialization
+    f = out / PARTIAL
+    if not f.exists():
+        return 0, template, 0.0
+    raw = f.read_bytes()
+    n = int.from_bytes(raw[:8], "little")
+    head = json.loads(raw[8:8 + n])
+    if head["options"] != json.loads(json.dumps(options)):
+        return 0, template, 0.0
+    state = serialization.from_bytes(template, raw[8 + n:])
+    rows = out / "policy_metrics.jsonl"
+    lines = rows.read_text().splitlines() if rows.exists() else []
+    rows.write_text("".join(line + "\n" for line in lines
+                            if json.loads(line)["epoch"] <= head["epochs"]))
+    return head["epochs"], state, head["wall_s"]
 
 
 def _evaluate(config: dict, manip, arrays: dict, agent, states, log, out: Path | None) -> dict:

@@ -264,3 +264,24 @@ def test_stability_program_keeps_held_grasp_drops_miss():
     batch = {f: jnp.stack([st[f] for st in states]) for f in gam_data.STATE_FIELDS}
     stable = np.asarray(stability(batch, jnp.zeros(2, jnp.int32)))
     assert stable.tolist() == [True, False]
+
+
+def test_policy_stage_resumes_from_its_last_finished_epoch(tmp_path):
+    """save_partial / load_partial: the same options give back the state, its epoch count and
+    the metrics rows up to it; other options (or no file) start afresh."""
+    options = {"policy": {"actions": "cm", "steps": 100, "seeds": 2}, "seed": 0}
+    state = {"w": jnp.arange(6.0).reshape(2, 3), "n": jnp.array([3, 4], jnp.int32)}
+    template = jax.tree.map(jnp.zeros_like, state)
+    assert cli_gam.load_partial(tmp_path, options, template)[0] == 0
+    rows = tmp_path / "policy_metrics.jsonl"
+    rows.write_text("".join(json.dumps({"epoch": e}) + "\n" for e in (1, 2, 3)))
+    cli_gam.save_partial(tmp_path, options, 2, state, 12.5)
+    assert not (tmp_path / (cli_gam.PARTIAL + ".tmp")).exists()
+    done, got, wall = cli_gam.load_partial(tmp_path, options, template)
+    assert (done, wall) == (2, 12.5)
+    np.testing.assert_array_equal(got["w"], state["w"])
+    np.testing.assert_array_equal(got["n"], state["n"])
+    assert [json.loads(r)["epoch"] for r in rows.read_text().splitlines()] == [1, 2]
+    other = {**options, "seed": 1}
+    done, got, _ = cli_gam.load_partial(tmp_path, other, template)
+    assert done == 0 and got is template
