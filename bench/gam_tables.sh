@@ -8,7 +8,7 @@
 set -uo pipefail
 OUT_DIR=${1:-runs/gam}
 HOOKS=${HOOKS:-"2C 3C 4C 3C+ 3S"}
-ACTIONS=${ACTIONS:-"slm hm cm"}
+ACTIONS=${ACTIONS:-"slm cm hm"}      # CM (and with it GAP + MAGF) before the HM baseline
 for h in $HOOKS; do
   d="$OUT_DIR/$h"
   mkdir -p "$d"
@@ -18,10 +18,10 @@ for h in $HOOKS; do
     [[ -f "$d/$a/policy.msgpack" ]] || python train.py gam --hooks "$h" --stage policy \
       --data "$d/data" --actions "$a" --out "$d/$a" ${ARGS_POLICY:-} >> "$d/$a.log" 2>&1 \
       || echo "$h/$a: policy stage failed (see $d/$a.log)"
+    if [[ $a == cm && -f "$d/cm/policy.msgpack" && ! -f "$d/cm/gap.msgpack" ]]; then
+      python train.py gam --hooks "$h" --stage gap --out "$d/cm" ${ARGS_GAP:-} >> "$d/cm.log" 2>&1 &&
+      python train.py gam --hooks "$h" --stage filter --out "$d/cm" ${ARGS_GAP:-} >> "$d/cm.log" 2>&1 \
+        || echo "$h: gap/filter failed (see $d/cm.log)"
+    fi
   done
-  if [[ -f "$d/cm/policy.msgpack" && ! -f "$d/cm/gap.msgpack" ]]; then
-    python train.py gam --hooks "$h" --stage gap --out "$d/cm" ${ARGS_GAP:-} >> "$d/cm.log" 2>&1 &&
-    python train.py gam --hooks "$h" --stage filter --out "$d/cm" ${ARGS_GAP:-} >> "$d/cm.log" 2>&1 \
-      || echo "$h: gap/filter failed (see $d/cm.log)"
-  fi
 done
