@@ -2,7 +2,8 @@
 # One ≤ 10-minute GPU call of thesis Fig. 6.6 / 6.7 (issue 5): bench/gam_tables.sh for each of
 # HOOKS as its own process, side by side (one variation's compiling overlaps another's GPU
 # work), each stopped after RUN_S seconds; then every variation's configs, metrics, logs and
-# tables (one archive, gam.tgz) and a GPU utilisation trace to $OUT. Stages already finished
+# tables (one archive, gam.tgz, with the card's name and a GPU utilisation trace) and each
+# recorded data set (grasps_<hooks>.npz) to $OUT; HOOKS="3S,3C+" runs those in one process. Stages already finished
 # are skipped, so a call cut short can be repeated on the warm machine. THROUGHPUT="3C,4C"
 # also runs bench/gam_throughput.py for those variations beside them.
 #   OUT=$OUT RUN_S=480 HOOKS="2C 3C" ARGS_DATA=… ARGS_POLICY=… bash bench/gam_gpu_call.sh
@@ -19,8 +20,8 @@ n=$(wc -w <<< "$HOOKS"); [[ -n ${THROUGHPUT:-} ]] && n=$((n + 1))
 export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-$(python -c "print(round(0.9 / $n, 3))")}
 t0=$(date +%s)
 pids=()
-for h in $HOOKS; do
-  HOOKS=$h timeout -k 20 "${RUN_S:-480}" bash bench/gam_tables.sh "$RUNS" > "$RUNS/$h.call.log" 2>&1 &
+for h in $HOOKS; do              # "3S,3C+": one process, one variation after the other
+  HOOKS=${h//,/ } timeout -k 20 "${RUN_S:-480}" bash bench/gam_tables.sh "$RUNS" > "$RUNS/${h//,/_}.call.log" 2>&1 &
   pids+=($!)
 done
 if [[ -n ${THROUGHPUT:-} ]]; then
@@ -35,6 +36,11 @@ kill $smi 2>/dev/null
 python eval.py "$RUNS"/*/slm "$RUNS"/*/hm "$RUNS"/*/cm --gam --figure "$OUT/gam_gpu.png" \
   > "$RUNS/tables.txt" 2>&1
 cp "$RUNS/tables.txt" "$OUT/"
+mv "$OUT/card.txt" "$OUT/smi.csv" "$OUT/wall.txt" "$RUNS/" 2>/dev/null   # ≤ 8 files come back
 tar czf "$OUT/gam.tgz" --exclude='*.msgpack*' --exclude='*.npz' "$RUNS"
+# each recorded data set (≈ 1.2 kB per grasp) as its own file, so a later call can carry it
+for g in "$RUNS"/*/data/grasps.npz; do
+  [[ -f $g ]] && { v=$(basename "$(dirname "$(dirname "$g")")"); cp "$g" "$OUT/grasps_${v//+/plus}.npz"; }
+done
 cat "$RUNS/tables.txt"
 for f in "$RUNS"/*/*.log; do echo "== $f"; tail -n 3 "$f" | cut -c1-300; done
