@@ -316,10 +316,10 @@ def stage_policy(out: Path, config: dict, log) -> dict:
     scene, manip, arrays, _ = _task(out, pcfg["actions"])
     t0 = time.time()
     if manip.num_actions == 0:                              # SLM: the lift alone
-        (out / POLICY).write_bytes(b"")
         result = {"actions": "slm", "trained": False,
                   "recorded": _evaluate(config, manip, arrays, None, None, log, out)}
         _update_json(out / METRICS, "policy", result)
+        (out / POLICY).write_bytes(b"")                     # last: the stage's "done" mark
         return result
     if len(arrays["hook"]) == 0:
         fail(f"{out / GRASPS} holds no grasp to train on")
@@ -352,16 +352,17 @@ def stage_policy(out: Path, config: dict, log) -> dict:
         log(f"policy epoch {e + 1}/{n_epochs}: env steps {int(np.mean(ts.env_steps))}, "
             f"separated {np.mean(m['separated']):.3f}, dropped {np.mean(m['dropped']):.3f}, "
             f"return {np.mean(m['return']):.2f}")
-        if e + 1 < n_epochs:
-            save_partial(out, options, e + 1, ts, time.time() - t0)
-    (out / POLICY).write_bytes(serialization.to_bytes(jax.device_get(ts.agent)))
-    (out / PARTIAL).unlink(missing_ok=True)
+        save_partial(out, options, e + 1, ts, time.time() - t0)
+    last = json.loads(path.read_text().splitlines()[-1])   # the final epoch's metrics
+    m = {k: np.asarray(v) for k, v in last.items() if k not in ("epoch", "env_steps", "wall_s")}
     result = {"actions": pcfg["actions"], "trained": True, "epochs": n_epochs,
               "env_steps": np.asarray(ts.env_steps), "updates": np.asarray(ts.agent.updates),
               "final": {k: v for k, v in m.items()}, "wall_train_s": round(time.time() - t0, 2),
               "recorded": _evaluate(config, manip, arrays, agent, ts.agent, log, out)}
     result["wall_s"] = round(time.time() - t0, 2)
     _update_json(out / METRICS, "policy", result)
+    (out / POLICY).write_bytes(serialization.to_bytes(jax.device_get(ts.agent)))  # "done" mark
+    (out / PARTIAL).unlink(missing_ok=True)
     return result
 
 
