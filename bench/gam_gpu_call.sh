@@ -33,8 +33,13 @@ wait "${pids[@]}"
 echo "wall $(( $(date +%s) - t0 )) s" | tee "$OUT/wall.txt"
 kill $smi 2>/dev/null
 # the tables of everything finished so far (this call's and earlier calls' on this machine)
-python eval.py "$RUNS"/*/slm "$RUNS"/*/hm "$RUNS"/*/cm --gam --figure "$OUT/gam_gpu.png" \
-  > "$RUNS/tables.txt" 2>&1
+done_runs=()
+for r in "$RUNS"/*/{slm,hm,cm}; do [[ -f $r/policy.msgpack ]] && done_runs+=("$r"); done
+if (( ${#done_runs[@]} )); then
+  python eval.py "${done_runs[@]}" --gam --figure "$OUT/gam_gpu.png" > "$RUNS/tables.txt" 2>&1
+else
+  echo "no policy stage finished yet" > "$RUNS/tables.txt"
+fi
 cp "$RUNS/tables.txt" "$OUT/"
 mv "$OUT/card.txt" "$OUT/smi.csv" "$OUT/wall.txt" "$RUNS/" 2>/dev/null   # ≤ 8 files come back
 tar czf "$OUT/gam.tgz" --exclude='*.msgpack*' --exclude='*.npz' "$RUNS"
