@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # One ≤ 10-minute GPU call of thesis Fig. 6.6 / 6.7 (issue 5): bench/gam_tables.sh for each of
 # HOOKS as its own process, side by side (one variation's compiling overlaps another's GPU
-# work), each stopped after RUN_S seconds; then every variation's configs, metrics, logs and
-# tables (one archive, gam.tgz, with the card's name and a GPU utilisation trace) and each
-# recorded data set (grasps_<hooks>.npz) to $OUT; HOOKS="3S,3C+" runs those in one process. Stages already finished
-# are skipped, so a call cut short can be repeated on the warm machine. THROUGHPUT="3C,4C"
+# work; HOOKS="3S,3C+" runs those two in one process, one after the other), each stopped after
+# RUN_S seconds; then every variation's configs, metrics, logs and tables (one archive,
+# gam.tgz, with the card's name and a GPU utilisation trace) and each recorded data set
+# (grasps_<hooks>.npz) to $OUT. Stages already finished are skipped and a stopped policy stage
+# resumes, so a call cut short can be repeated on the warm machine; on a fresh one, put the
+# returned data sets in .gamdata/ and carry it (carry=[".whl", ".gamdata"]). THROUGHPUT="3C,4C"
 # also runs bench/gam_throughput.py for those variations beside them.
 #   OUT=$OUT RUN_S=480 HOOKS="2C 3C" ARGS_DATA=… ARGS_POLICY=… bash bench/gam_gpu_call.sh
 set -uo pipefail
@@ -18,6 +20,12 @@ nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv -l 15 
 smi=$!
 n=$(wc -w <<< "$HOOKS"); [[ -n ${THROUGHPUT:-} ]] && n=$((n + 1))
 export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-$(python -c "print(round(0.9 / $n, 3))")}
+# data sets of an earlier call (its grasps_<hooks>.npz, carried in DATA_IN) replace data stages
+for f in "${DATA_IN:-.gamdata}"/grasps_*.npz; do
+  [[ -f $f ]] || continue
+  v=$(basename "$f" .npz); v=${v#grasps_}; v=${v//plus/+}
+  mkdir -p "$RUNS/$v/data"; [[ -f $RUNS/$v/data/grasps.npz ]] || cp "$f" "$RUNS/$v/data/grasps.npz"
+done
 t0=$(date +%s)
 pids=()
 for h in $HOOKS; do              # "3S,3C+": one process, one variation after the other
