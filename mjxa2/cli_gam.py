@@ -368,8 +368,8 @@ def stage_policy(out: Path, config: dict, log) -> dict:
 
 def save_partial(out: Path, options: dict, epochs: int, ts, wall_s: float) -> None:
     """The policy stage's whole training state (networks, optimiser, buffer, RNG) after
-    ``epochs`` epochs, with the options it was trained under (policy options, seed); written atomically, so a run
-    killed at any moment (a GPU call's time limit) resumes from its last finished epoch."""
+    ``epochs`` epochs, with the options it was trained under (policy options, seed); written
+    atomically, so a run killed at any moment (a GPU call's limit) resumes from its last epoch."""
     import jax
     from flax import serialization
     head = json.dumps({"epochs": epochs, "wall_s": round(wall_s, 2), "options": options}).encode()
