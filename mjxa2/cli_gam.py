@@ -435,20 +435,25 @@ def _evaluate(config: dict, manip, arrays: dict, agent, states, log, out: Path |
     return res
 
 
+def _saved_policy(out: Path, manip, pcfg: dict):
+    """``(agent, states)``: the policy stage's agent and its seeds' saved states."""
+    import jax
+    from flax import serialization
+    agent = _agent(manip, pcfg)
+    template = jax.eval_shape(jax.vmap(agent.init),
+                              jax.random.split(jax.random.PRNGKey(0), pcfg["seeds"]))
+    return agent, serialization.from_bytes(template, (out / POLICY).read_bytes())
+
+
 def stage_evaluate(out: Path, config: dict, log) -> dict:
     """The trained policy's seeds (or SLM) evaluated again on the recorded grasps (Fig. 6.6):
     for a policy trained before the policy stage recorded it."""
-    import jax
-    from flax import serialization
     old = json.loads((out / "config.json").read_text())
     pcfg = old.get("policy", config["policy"])
     _, manip, arrays, _ = _task(out, pcfg["actions"])
     agent = states = None
     if manip.num_actions:
-        agent = _agent(manip, pcfg)
-        template = jax.eval_shape(jax.vmap(agent.init),
-                                  jax.random.split(jax.random.PRNGKey(0), pcfg["seeds"]))
-        states = serialization.from_bytes(template, (out / POLICY).read_bytes())
+        agent, states = _saved_policy(out, manip, pcfg)
     rec = _evaluate(config, manip, arrays, agent, states, log, out)
     metrics = json.loads((out / METRICS).read_text()) if (out / METRICS).exists() else {}
     _update_json(out / METRICS, "policy", {**metrics.get("policy", {}), "recorded": rec})
@@ -459,15 +464,11 @@ def _load_policy(out: Path, manip, pcfg: dict):
     """``obs → action`` of the first seed's greedy policy (SLM: a constant)."""
     import jax
     import jax.numpy as jnp
-    from flax import serialization
 
     from mjxa2 import gam
     if manip.num_actions == 0:
         return lambda obs: jnp.zeros((), jnp.int32)
-    agent = _agent(manip, pcfg)
-    template = jax.eval_shape(jax.vmap(agent.init),
-                              jax.random.split(jax.random.PRNGKey(0), pcfg["seeds"]))
-    state = serialization.from_bytes(template, (out / POLICY).read_bytes())
+    agent, state = _saved_policy(out, manip, pcfg)
     first = jax.tree.map(lambda x: jnp.asarray(x)[0], state)
     return gam.greedy_policy(agent, first)
 
