@@ -13,9 +13,10 @@ the GAM pipeline of thesis ch. 6 (Algorithm 3), one stage at a time or all four 
   ``gap.msgpack``; held-out AUCs of the separation / drop heads and the movement MAE;
 * ``evaluate`` (not part of ``all``): the trained policy's seeds run again from every recorded
   grasp (the Fig. 6.6 numbers the policy stage records; for policies trained before it did);
-* ``filter``: Algorithm 3 on the held-out grasps: MAGF strategies I, II, III
-  (:func:`mjxa2.gap.keep`, ``--y1-min``, ``--y3-max``) and the policy's separation / drop /
-  movement on the kept grasps against all of them, and the share discarded.
+* ``filter``: Algorithm 3 on the held-out grasps (:mod:`mjxa2.magf`, one program): GAP's
+  predictions, MAGF strategies I, II, III (``--y1-min``, ``--y3-max``), the first seed's greedy
+  policy run from every held-out grasp, and its separation / drop / movement on the kept grasps
+  against all of them, and the share discarded.
 
 ``--data DIR`` takes DIR's recorded grasps (linked) in place of the data stage, so that SLM, HM
 and CM are trained and compared on one data set (``bench/gam_tables.sh``; ``eval.py --gam``
@@ -50,8 +51,8 @@ ACTIONS = ("cm", "hm", "slm")
 GRASPS, POLICY, LABELS, GAP, METRICS = ("grasps.npz", "policy.msgpack", "labels.npz",
                                         "gap.msgpack", "metrics.json")
 PARTIAL = "policy_partial.msgpack"      # the policy stage's last finished epoch (resume)
-NEEDS = {"data": (), "policy": (GRASPS,), "gap": (GRASPS, POLICY), "filter": (GRASPS, LABELS, GAP),
-         "evaluate": (GRASPS, POLICY)}
+NEEDS = {"data": (), "policy": (GRASPS,), "gap": (GRASPS, POLICY),
+         "filter": (GRASPS, POLICY, LABELS, GAP), "evaluate": (GRASPS, POLICY)}
 
 
 def fail(message: str):
@@ -532,34 +533,46 @@ def stage_gap(out: Path, config: dict, log) -> dict:
 
 
 def stage_filter(out: Path, config: dict, log) -> dict:
+    """Algorithm 3 on the held-out grasps (:func:`mjxa2.magf.make_algorithm3`, one program): GAP
+    → MAGF I / II / III → the first seed's greedy policy run from every held-out grasp → Fig.
+    6.7's rates on the kept ones; ``labels_agree``: the share of those episodes whose
+    separation and drop match the GAP labels (the same policy and grasps)."""
     import jax
     import numpy as np
     from flax import serialization
 
-    from mjxa2 import gam_data, gap
+    from mjxa2 import gam_data, gap, magf
     old = json.loads((out / "config.json").read_text())
     gcfg = old.get("gap", config["gap"])
+    pcfg = old.get("policy", config["policy"])
     fcfg = config["filter"]
-    arrays, _, _ = gam_data.load(out / GRASPS)
+    _, manip, arrays, _ = _task(out, pcfg["actions"])
     with np.load(out / LABELS) as z:
         lab = {k: z[k] for k in z.files}
     params = serialization.msgpack_restore((out / GAP).read_bytes())
     _, test = _split(arrays["scene"], gcfg["test_split"], config["seed"])
-    x = np.asarray(gap.grasp_input(arrays["tip"], arrays["rot"], arrays["feature"]))[test]
+    index = np.flatnonzero(test)
+    x = np.asarray(gap.grasp_input(arrays["tip"], arrays["rot"], arrays["feature"]))[index]
     net = gap.GAPConfig(hidden=tuple(gcfg["hidden"]))
-    pred = jax.device_get(gap.predict(params, x, net))
-    t = {k: v[test] for k, v in lab.items()}
-    rates = lambda m: {"separated": float(t["separated"][m].mean()) if m.any() else None,
-                       "dropped": float(t["dropped"][m].mean()) if m.any() else None,
-                       "movement": float(t["movement"][m].mean()) if m.any() else None}
-    result = {"grasps": int(test.sum()), "y1_min": fcfg["y1_min"], "y3_max": fcfg["y3_max"],
-              "all": rates(np.ones(int(test.sum()), bool))}
-    for s in gap.STRATEGIES:
-        kept = np.asarray(gap.keep(pred, s, fcfg["y1_min"], fcfg["y3_max"]))
-        result[s] = {"kept": int(kept.sum()), "discarded": float(1 - kept.mean()),
-                     **rates(kept)}
-        log(f"filter {s}: kept {int(kept.sum())}/{len(kept)}, separated "
-            f"{result[s]['separated']} vs {result['all']['separated']:.3f} (all)")
+    run = magf.make_algorithm3(gam_data.FromRestart(manip), _load_policy(out, manip, pcfg), net,
+                               min(gcfg["label_batch"], len(index)))
+    t = time.time()
+    metrics, outcome = jax.device_get(_jit(config, run)(
+        params, gam_data.restart_grasps(arrays, index), x, fcfg["y1_min"], fcfg["y3_max"]))
+    result = {"grasps": len(index), "y1_min": fcfg["y1_min"], "y3_max": fcfg["y3_max"],
+              "labels_agree": float(np.mean(
+                  (np.asarray(outcome.separated) == lab["separated"][index])
+                  & (np.asarray(outcome.dropped) == lab["dropped"][index]))),
+              "wall_s": round(time.time() - t, 2)}
+    for f in magf.FILTERS:
+        m = {k: float(v) for k, v in metrics[f].items()}
+        m = {k: (None if np.isnan(v) else v) for k, v in m.items()}
+        result[f] = {**m, "kept": int(m["kept"])}
+        if f != "all":
+            sep = result[f]["separated"]
+            log(f"filter {f}: kept {result[f]['kept']}/{len(index)}, separated "
+                f"{'—' if sep is None else f'{sep:.3f}'} vs {result['all']['separated']:.3f} (all)")
+    log(f"the episodes agree with the GAP labels on {result['labels_agree']:.3f} of the grasps")
     _update_json(out / METRICS, "filter", result)
     return result
 
