@@ -8,6 +8,7 @@
 # resumes, so a call cut short can be repeated on the warm machine; on a fresh one, put the
 # returned data sets in .gamdata/ and carry it (carry=[".whl", ".gamdata"]). THROUGHPUT="3C,4C"
 # also runs bench/gam_throughput.py for those variations beside them.
+# ACTIONS="hm" (passed on to bench/gam_tables.sh): only those policy stages.
 #   OUT=$OUT RUN_S=480 HOOKS="2C 3C" ARGS_DATA=… ARGS_POLICY=… bash bench/gam_gpu_call.sh
 set -uo pipefail
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/.jax_cache}
