@@ -1,10 +1,11 @@
-"""GAP model and MAGF filters (thesis 6.3.2)."""
+"""GAP model, MAGF filters and Algorithm 3 (thesis 6.3.2)."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from envs_mjx.hook_manip import Grasp, HookManip, Outcome
 from mjxa2 import gap
 
 
@@ -55,20 +56,17 @@ class _Toy:
     action 1 and v > 0, dropped when v < −0.5, the others move by |v| / 10."""
 
     def rollout(self, grasp, policy, key):
-        from envs_mjx.hook_manip import Outcome
         v = grasp.data
         a = policy(jnp.atleast_1d(v), key)
         z = jnp.zeros((), bool)
         return None, Outcome((a == 1) & (v > 0), v < -0.5, jnp.abs(v) / 10, z, z, jnp.zeros(()))
 
-    from envs_mjx.hook_manip import HookManip
     label_grasps = HookManip.label_grasps
 
 
 def _toy_setup(n=64):
     """A data set's arrays (the grasp value v in ``value``), GAP's inputs, a briefly trained GAP
     and a greedy policy (action 1 unless v ≤ −0.2)."""
-    from envs_mjx.hook_manip import Grasp
     k = jax.random.split(jax.random.PRNGKey(3), 3)
     v = np.asarray(jax.random.uniform(k[0], (n,), minval=-1.0, maxval=1.0))
     arrays = {"tip": np.stack([v, 0 * v, 0 * v], -1), "rot": np.broadcast_to(np.eye(3), (n, 3, 3)),
@@ -120,7 +118,7 @@ def test_filter_stage_runs_the_policy_on_the_held_out_grasps(tmp_path, monkeypat
     monkeypatch.setattr(cli_gam, "_task", lambda out, actions: (None, toy, arrays, None))
     monkeypatch.setattr(cli_gam, "_load_policy", lambda out, manip, pcfg: policy)
     monkeypatch.setattr(gam_data, "FromRestart", lambda manip: manip)
-    monkeypatch.setattr(gam_data, "restart_grasps", lambda a, index: type(grasps)(
+    monkeypatch.setattr(gam_data, "restart_grasps", lambda a, index: Grasp(
         data=jnp.asarray(a["value"][index]), hook=jnp.asarray(a["hook"][index])))
     lab = {k: np.array(v) for k, v in toy.label_grasps(policy, grasps)._asdict().items()}
     (tmp_path / cli_gam.GAP).write_bytes(serialization.msgpack_serialize(jax.device_get(params)))
