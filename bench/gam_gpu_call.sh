@@ -50,7 +50,10 @@ else
   echo "no policy stage finished yet" > "$RUNS/tables.txt"
 fi
 cp "$RUNS/tables.txt" "$OUT/"
-mv "$OUT/card.txt" "$OUT/smi.csv" "$OUT/wall.txt" "$RUNS/" 2>/dev/null   # ≤ 8 files come back
+# ≤ 8 files come back: these go into the archive, appended so that each call's stay
+for f in card.txt smi.csv wall.txt; do
+  [[ -f $OUT/$f ]] && { echo "# call ending $(date -u +%FT%TZ)"; cat "$OUT/$f"; } >> "$RUNS/$f" && rm "$OUT/$f"
+done
 tar czf "$OUT/gam.tgz" --exclude='*.msgpack*' --exclude='*.npz' "$RUNS"
 # each recorded data set (≈ 1.2 kB per grasp) as its own file, so a later call can carry it
 for g in "$RUNS"/*/data/grasps.npz; do
