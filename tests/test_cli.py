@@ -274,25 +274,28 @@ def test_throughput_bench_runs(tmp_path):
     assert all(l["env_steps_per_s"] > 0 for l in res["loop"])
 
 
-def test_mjx_benches_run(tmp_path):
+def test_mjx_benches_run(tmp_path, capsys):
     """env_throughput on a tiny batch: the records it promises; train_throughput's and
-    gam_throughput's input checks
+    gam_throughput's input checks (in this process: each is refused before any compilation)
     (its whole-loop smoke run costs a minute of MJX compilation: run it by hand with --smoke;
     the A2 loop on an MJX task is compiled by test_render's trained run)."""
+    import importlib
+
     r = subprocess.run([sys.executable, str(ROOT / "bench" / "env_throughput.py"), "--smoke",
                         "--tasks", "block_stack", "--out", str(tmp_path)], capture_output=True,
                        text=True, cwd=ROOT, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
-    for argv, match in ((["--task", "nope"], "valid: block_stack"), (["--agent", "dqn"], "valid: ddpg, sac"),
-                        (["--solver", "2"], "--solver takes IT/LS")):
-        r = subprocess.run([sys.executable, str(ROOT / "bench" / "train_throughput.py"), *argv],
-                           capture_output=True, text=True, cwd=ROOT, timeout=120)
-        assert r.returncode == 2 and match in r.stderr, r.stderr[-500:]
-    for argv, match in ((["--hooks", "5C"], "valid: 2C, 3C"), (["--scenes", "4,8", "--grasps", "8"],
-                                                             "as many values")):
-        r = subprocess.run([sys.executable, str(ROOT / "bench" / "gam_throughput.py"), *argv],
-                           capture_output=True, text=True, cwd=ROOT, timeout=120)
-        assert r.returncode == 2 and match in r.stderr, r.stderr[-500:]
+    checks = {"train_throughput": ((["--task", "nope"], "valid: block_stack"),
+                                   (["--agent", "dqn"], "valid: ddpg, sac"),
+                                   (["--solver", "2"], "--solver takes IT/LS")),
+              "gam_throughput": ((["--hooks", "5C"], "valid: 2C, 3C"),
+                                 (["--scenes", "4,8", "--grasps", "8"], "as many values"))}
+    for bench, cases in checks.items():
+        main = importlib.import_module(f"bench.{bench}").main
+        for argv, match in cases:
+            capsys.readouterr()
+            assert main(argv) == 2
+            assert match in capsys.readouterr().err
     (env_file,) = tmp_path.glob("env_throughput_*.json")
     (rec,) = json.loads(env_file.read_text())
     assert rec["task"] == "block_stack" and rec["batch"] == 4
