@@ -2,7 +2,7 @@
 ``python train.py uof --help``) or ``python train.py hac [options]`` (the HAC baseline).
 
 With no arguments: A2 (``adae``) DQN on GridDoorKey-15 with 3 seeds in one vmapped program, on
-the thesis schedule shortened from 30 to 15 epochs (4–8 minutes on a 2-core CPU).
+the thesis schedule shortened from 30 to 12 epochs (4–7 minutes on a 2-core CPU).
 Every run writes ``config.json``, ``metrics.jsonl`` and a checkpoint into ``--out``;
 ``--resume`` continues it. Bad input exits with code 2 and one line, before any compilation.
 """
@@ -18,7 +18,7 @@ from pathlib import Path
 from mjxa2 import cli
 
 EXPERIMENTS = ("a2", "uof", "hac", "gam")
-DEFAULT_TASK, DEFAULT_EPOCHS = "grid_door_key_15", 15
+DEFAULT_TASK, DEFAULT_EPOCHS = "grid_door_key_15", 12
 
 
 def fail(message: str):
