@@ -12,7 +12,11 @@ STD_MIN = 1e-2  # the HER normaliser's eps: constant features map to 0, not to Â
 
 
 def init(size: int) -> running_statistics.RunningStatisticsState:
-    return running_statistics.init_state(jnp.zeros((size,), jnp.float32))
+    """Empty statistics; every leaf strongly typed (brax's ``std_eps`` default, a Python float,
+    would be weak-typed in a jitted state and strong in a restored checkpoint: the resumed
+    epoch would be a different program, compiled again)."""
+    return running_statistics.init_state(jnp.zeros((size,), jnp.float32),
+                                         std_eps=jnp.float32(0.0))
 
 
 def update(state, batch: jax.Array, weights: jax.Array | None = None):

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_uof import PointChain  # noqa: E402
+from test_uof import PointChain, assert_restores_as_the_same_program  # noqa: E402
 
 from mjxa2 import hac, uof  # noqa: E402
 from mjxa2.agents import ddpg  # noqa: E402
@@ -48,7 +48,7 @@ def test_segment_transitions_hindsight_action_goal_and_penalty():
     assert r[2, 0] == -6.0 and float(np.asarray(tr.discount).reshape(3, T)[2, 0]) == 0.0
 
 
-def test_hac_trains_both_levels_on_the_toy_task():
+def test_hac_trains_both_levels_on_the_toy_task(tmp_path):
     env = _toy()
     task = uof.chain_task(env)
     low = ddpg.make_ddpg(env.obs_size, env.goal_size, env.action_size,
@@ -66,6 +66,7 @@ def test_hac_trains_both_levels_on_the_toy_task():
         first = float(m["success"][0]) if first is None else first
     assert np.isfinite(float(m["high_loss"][0])) and int(st.high_buffer.n[0]) > 0
     assert float(m["success"][0]) > max(0.5, first + 0.3), (first, m["success"])
+    assert_restores_as_the_same_program(st, tmp_path)
 
 
 def test_testing_probability():

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import envs_mjx
-from mjxa2 import loop, sweep
+from mjxa2 import io, loop, sweep
 from mjxa2.agents import dqn
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,12 +38,17 @@ def members(seeds):
     return sweep.member_inputs(sweep.members(seeds, {}, {"eta": 0.75, "tau_s": 0.3, "lr": 1e-3}))
 
 
-def test_shapes_and_no_retracing(setup):
+def test_shapes_and_no_retracing(setup, tmp_path):
     env, _, init, epoch, traces = setup
     ts = init(*members([0, 1]))
     for _ in range(3):
         ts, m = epoch(ts)
     assert traces["n"] == 1, "train_epoch was traced more than once"
+    # a restored checkpoint (numpy leaves) is the same program's input: no new trace, so a
+    # resumed run hits the persistent compilation cache instead of compiling its epoch again
+    io.save_checkpoint(tmp_path, ts)
+    epoch(io.load_checkpoint(tmp_path, ts))
+    assert traces["n"] == 1, "the restored state has other avals (dtype or weak type)"
     assert m["success"].shape == (2,) and m["subgoal_success"].shape == (2, 3)
     assert m["exploration"].shape == (2, 3) and m["cap"].shape == (2,)
     assert np.all(np.asarray(ts.epoch) == 3)
@@ -99,7 +104,7 @@ def test_sharded_over_four_cpu_devices():
     code = f"""
 import sys; sys.path.insert(0, {str(ROOT)!r})
 import jax, numpy as np, envs_mjx
-from mjxa2 import loop, sweep
+from mjxa2 import io, loop, sweep
 from mjxa2.agents import dqn
 assert jax.device_count() == 4
 env = envs_mjx.make('grid_door_key_15')

@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjxa2 import replay, uof
+from mjxa2 import io, replay, uof
 
 
 def test_segment_rows_of_a_hand_made_episode():
@@ -136,7 +136,7 @@ def test_rollout_switches_option_when_its_goal_is_achieved_and_demos_follow_the_
     assert out["high_goal"].shape == (16, 2) and np.asarray(out["high_goal"])[:, 1].all()
 
 
-def test_parallel_training_learns_both_levels_on_the_toy_task():
+def test_parallel_training_learns_both_levels_on_the_toy_task(tmp_path):
     env, task, low, high = _setup(None)
     cfg = uof.UOFConfig(cycles=10, episodes=8, low_updates=20, high_updates=20,
                         batch_size=64, buffer_capacity=4000, test_episodes=16, test_steps=12)
@@ -152,6 +152,16 @@ def test_parallel_training_learns_both_levels_on_the_toy_task():
     assert float(jnp.mean(m["success"])) > max(0.5, first + 0.3), (first, m["success"])
     assert 1.0 <= float(jnp.mean(m["actions_per_subtask"])) <= 12.0
     assert int(st.episodes[0]) == 6 * 10 * 8
+    assert_restores_as_the_same_program(st, tmp_path)
+
+
+def assert_restores_as_the_same_program(st, tmp_path):
+    """A checkpoint loads with its template's avals (weak types included): the resumed epoch
+    is the compiled one, not a new program."""
+    io.save_checkpoint(tmp_path, st)
+    restored = io.load_checkpoint(tmp_path, st)
+    assert [jax.typeof(x) for x in jax.tree.leaves(restored)] == [
+        jax.typeof(x) for x in jax.tree.leaves(st)]
 
 
 def test_separate_mode_parameters():
