@@ -371,11 +371,12 @@ def make_train(task: OptionTask, low, high, cfg: UOFConfig):
 
     def evaluate(st: UOFState, key):
         """Greedy tests: the low level on the demonstrated chains (per-subtask success, the S
-        of A2's adaptive exploration, and the whole chain), then both levels together."""
+        of A2's adaptive exploration, and the whole chain), then both levels together — one
+        batched rollout of 2 × ``test_episodes`` episodes, the first half on the chains."""
         n = cfg.test_episodes
-        k1, k2 = jax.random.split(key)
-        chain_out = test_rollout(st.low, st.high, k1, jnp.ones(n, bool))
-        high_out = test_rollout(st.low, st.high, k2, jnp.zeros(n, bool))
+        out = test_rollout(st.low, st.high, key, jnp.arange(2 * n) < n)
+        chain_out, high_out = (jax.tree.map(lambda x: x[half], out)
+                               for half in (slice(0, n), slice(n, 2 * n)))
         ok1, ok2 = ~jnp.any(chain_out["fault"], 1), ~jnp.any(high_out["fault"], 1)
         return {"subtask_success": option_success(chain_out, I),
                 "low_success": jnp.mean(chain_out["high_success"] & ok1),
