@@ -104,7 +104,7 @@ def test_sharded_over_four_cpu_devices():
     code = f"""
 import sys; sys.path.insert(0, {str(ROOT)!r})
 import jax, numpy as np, envs_mjx
-from mjxa2 import io, loop, sweep
+from mjxa2 import loop, sweep
 from mjxa2.agents import dqn
 assert jax.device_count() == 4
 env = envs_mjx.make('grid_door_key_15')
