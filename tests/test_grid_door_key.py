@@ -101,7 +101,9 @@ def test_oracle_cap_matches_authors_bfs():
     for n in (15, 25, 35):
         env = envs_mjx.make(f"grid_door_key_{n}")
         keys = jax.random.split(jax.random.PRNGKey(7), 500)
-        ok = jax.jit(jax.vmap(lambda k: env.oracle_solvable(env.reset(k))))(keys)
+        # run-bound (a BFS per episode): XLA's default optimisation level (3), not conftest's 0
+        ok = jax.jit(jax.vmap(lambda k: env.oracle_solvable(env.reset(k))),
+                     compiler_options={"xla_backend_optimization_level": 3})(keys)
         caps.append(float(np.mean(ok)))
     assert 0.96 <= caps[0] <= 1.0
     assert 0.70 <= caps[1] <= 0.88

@@ -120,8 +120,8 @@ ref = jax.jit(jax.vmap(loop.make_train(env, agent, cfg)[1]))(
 np.testing.assert_allclose(np.asarray(m['loss']), np.asarray(ref['loss']), rtol=1e-4)
 print('ok', ts.buffer.obs.sharding.spec)
 """
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
-               JAX_PLATFORMS="cpu")
+    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4"
+    env = dict(os.environ, XLA_FLAGS=flags.strip(), JAX_PLATFORMS="cpu")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                        timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
