@@ -9,6 +9,9 @@ figure (mean ± std over seeds, thesis Fig. 4.9 style).
 trained policy (the first seed/member of its checkpoint) headless with MuJoCo and writes
 ``RUN/video.gif``, the desired block positions drawn as translucent boxes.
 
+``python eval.py UOF_RUN [...] --test-on rbs1`` tests every member of a UOF run's checkpoint on
+another stacking task of the same shapes without further training (thesis 5.5.4).
+
 ``python eval.py GAM_RUN [...] --gam`` prints and draws thesis Fig. 6.6 / 6.7 from
 ``train.py gam`` runs (:mod:`mjxa2.gam_report`), and the DQNs' training curves beside them
 (``FIGURE_training.png``).
@@ -18,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 from pathlib import Path
 
@@ -154,6 +158,89 @@ def _saved_config(default, saved):
     return dataclasses.replace(default, **out)
 
 
+def _run_env(cfg: dict):
+    """The task env a run was trained with (its saved config)."""
+    import envs_mjx
+    env_cfg = _saved_config(envs_mjx.default_config(cfg["task"]), cfg.get("env", {}))
+    return envs_mjx.make(cfg["task"], **{f.name: getattr(env_cfg, f.name)
+                                         for f in dataclasses.fields(env_cfg)})
+
+
+def _same_shapes(a, b) -> bool:
+    """Can a UOF policy trained on stacking task ``a`` act on ``b``: the same observation,
+    goal and action sizes and the same subtasks (and outcomes, for separated Qs)."""
+    return ((a.obs_size, a.goal_size, a.action_size, a.subtask_names, a.num_outcomes)
+            == (b.obs_size, b.goal_size, b.action_size, b.subtask_names, b.num_outcomes))
+
+
+def test_on(args) -> int:
+    """``--test-on TASK``: the greedy tests of every member of each UOF run's checkpoint on
+    another stacking task of the same shapes, without further training — thesis 5.5.4's
+    zero-shot test of the task 1 / 2 agents on RBS 1 / 2 (random block sizes). Prints success
+    per member and writes ``RUN/test_on_<task>.json``."""
+    from mjxa2 import cli_uof, io
+
+    import envs_mjx
+    target = cli_uof.task_name(args.test_on)
+    if target is None:
+        fail(f"unknown --test-on task {args.test_on!r}; valid: {cli_uof.VALID_TASKS}")
+    if args.test_episodes is not None and args.test_episodes < 1:
+        fail(f"--test-episodes must be >= 1, got {args.test_episodes}")
+    test_env, jobs = envs_mjx.make(target), []
+    for r in args.runs:
+        run = Path(r)
+        cfg = io.load_config(run)
+        if cfg.get("experiment") != "uof":
+            fail(f"--test-on needs a UOF run (train.py uof); {run} is a run of "
+                 f"{cfg.get('experiment', cfg.get('agent', '?'))} on {cfg.get('task')}")
+        if not io.has_checkpoint(run):
+            fail(f"--test-on: {run} has no checkpoint ({io.CHECKPOINT}) to load the policies from")
+        env = _run_env(cfg)
+        if not _same_shapes(env, test_env):
+            valid = [t.removeprefix("uof_").removeprefix("task") for t in cli_uof.TASKS
+                     if _same_shapes(env, envs_mjx.make(t))]
+            fail(f"--test-on {args.test_on}: its shapes or subtasks differ from {cfg['task']}'s "
+                 f"(the task of {run}); valid: {', '.join(valid)}")
+        jobs.append((run, cfg, env))
+
+    cli.use_compilation_cache()
+    import jax
+
+    from mjxa2 import uof
+    for run, cfg, env in jobs:
+        state = io.load_checkpoint(run, cli_uof.template(cfg, env))
+        n = args.test_episodes or cfg["run"]["test_episodes"]
+        task, low, high, ucfg, _ = cli_uof.build(dict(cfg, run=dict(cfg["run"], test_episodes=n)),
+                                                 test_env)
+        evaluate = jax.jit(jax.vmap(uof.make_evaluate(task, low, high, ucfg)))
+        members = cfg["members"]
+        keys = jax.random.split(jax.random.PRNGKey(args.test_seed), len(members))
+        m = jax.tree.map(lambda x: np.asarray(x).tolist(),
+                         jax.device_get(evaluate(state.low, state.high, keys)))
+        rows = io.load_metrics(run)
+        epoch = int(np.asarray(state.epoch)[0])
+        own = next((r["success"] for r in rows if r["epoch"] == epoch), None)
+        print(f"{run}: trained on {cfg['task']} for {epoch} epoch(s), tested on {target} "
+              f"without further training ({n} + {n} greedy test episodes per member, seed "
+              f"{args.test_seed})")
+        print(f"{'member':<32}{'success':>9}{'own task':>10}{'demo chain':>12}  subtasks")
+        for i, mem in enumerate(members):
+            name = " ".join(f"{k}={v}" for k, v in mem.items())
+            print(f"{name:<32}{m['success'][i]:9.3f}"
+                  + (f"{own[i]:10.3f}" if own else f"{'':>10}")
+                  + f"{m['low_success'][i]:12.3f}  "
+                  + " ".join(f"{x:.2f}" for x in m["subtask_success"][i]))
+        sr = np.array(m["success"])
+        print(f"{'mean ± std':<32}{sr.mean():9.3f} ± {sr.std():.3f}")
+        out = run / f"test_on_{target}.json"
+        out.write_text(json.dumps({"trained_on": cfg["task"], "test_on": target, "epoch": epoch,
+                                   "test_episodes": n, "test_seed": args.test_seed,
+                                   "members": members, "own_task_success": own, **m},
+                                  indent=1) + "\n")
+        print(f"wrote {out}")
+    return 0
+
+
 def video(args) -> int:
     """``--video``: greedy test episodes of the run's first member, rendered into a GIF."""
     from mjxa2 import render  # first: sets MUJOCO_GL / EGL_PLATFORM before mujoco is imported
@@ -176,9 +263,7 @@ def video(args) -> int:
              f"{run} is a {cfg.get('task')} run")
     if not io.has_checkpoint(run):
         fail(f"--video: {run} has no checkpoint ({io.CHECKPOINT}) to load the policy from")
-    env_cfg = _saved_config(envs_mjx.default_config(cfg["task"]), cfg.get("env", {}))
-    env = envs_mjx.make(cfg["task"], **{f.name: getattr(env_cfg, f.name)
-                                         for f in dataclasses.fields(env_cfg)})
+    env = _run_env(cfg)
     m = env.mj_model
     cameras = [m.camera(i).name for i in range(m.ncam)]
     if args.camera not in cameras:
@@ -233,38 +318,18 @@ def memory(args) -> int:
     for r in args.runs:
         run = Path(r)
         cfg = io.load_config(run)
-        env_cfg = _saved_config(envs_mjx.default_config(cfg["task"]), cfg.get("env", {}))
-        env = envs_mjx.make(cfg["task"], **{f.name: getattr(env_cfg, f.name)
-                                             for f in dataclasses.fields(env_cfg)})
+        env = _run_env(cfg)
         n = len(cfg["members"])
         one = lambda tree: jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), tree)
-        if cfg.get("experiment") == "hac":
-            from mjxa2 import cli_uof, hac, uof
-            from mjxa2.agents import ddpg
-            task = uof.option_task(env)
-            low = ddpg.make_ddpg(env.obs_size, env.goal_size, env.action_size)
-            high = ddpg.make_ddpg(env.obs_size, env.goal_size, env.goal_size)
-            hcfg = hac.HACConfig(horizon=cfg["horizon"], **cfg["run"],
-                                 test_steps=env.config.test_episode_length)
-            init, _ = hac.vmapped(task, low, high, hcfg)
-            keys = jax.ShapeDtypeStruct((n, 2), jax.numpy.uint32)
-            st = one(jax.eval_shape(init, keys, cli_uof.member_params(cfg, 0)))
-            entries = {"low level (DDPG)": {"params": st.low, "replay": st.low_buffer},
-                       "high level (DDPG, subgoals)": {"params": st.high, "replay": st.high_buffer}}
-        elif cfg.get("experiment") == "uof":
-            from mjxa2 import cli_uof, uof
-            from mjxa2.agents import ddpg, giol
-            task = uof.option_task(env)
-            low = ddpg.make_ddpg(env.obs_size, env.goal_size, env.action_size)
-            high = giol.make_giol(env.obs_size, 0 if cli_uof.cfg_sep(cfg) else task.num_options,
-                                  task.num_options)
-            ucfg = uof.UOFConfig(**cfg["run"], test_steps=env.config.test_episode_length)
-            init, _ = uof.vmapped(task, low, high, ucfg)
-            keys = jax.ShapeDtypeStruct((n, 2), jax.numpy.uint32)
-            st = one(jax.eval_shape(init, keys, cli_uof.member_params(cfg, 0)))
-            entries = {"low level (universal option)": {"params": st.low, "replay": st.low_buffer},
-                       ("high level (separated Qs)" if cli_uof.cfg_sep(cfg) else
-                        "high level (universal Q)"): {"params": st.high, "replay": st.high_buffer}}
+        if cfg.get("experiment") in ("uof", "hac"):
+            from mjxa2 import cli_uof
+            st = one(cli_uof.template(cfg, env))
+            high = ("high level (DDPG, subgoals)" if cfg["experiment"] == "hac" else
+                    "high level (separated Qs)" if cli_uof.cfg_sep(cfg) else
+                    "high level (universal Q)")
+            low = "low level (DDPG)" if cfg["experiment"] == "hac" else "low level (universal option)"
+            entries = {low: {"params": st.low, "replay": st.low_buffer},
+                       high: {"params": st.high, "replay": st.high_buffer}}
         else:
             from mjxa2 import loop, sweep
             from mjxa2.agents import make as make_agent
@@ -321,6 +386,14 @@ def main(argv=None) -> int:
                    help="the runs are train.py gam runs: print and draw thesis Fig. 6.6 / 6.7")
     p.add_argument("--memory", action="store_true",
                    help="print parameter and replay bytes per level (thesis Table 5.3)")
+    z = p.add_argument_group("zero-shot test (UOF runs, thesis 5.5.4)")
+    z.add_argument("--test-on", default=None, metavar="TASK",
+                   help="test every member's policies on another stacking task of the same "
+                        "shapes without training (e.g. rbs1 for a task 1 run) and write "
+                        "RUN/test_on_<task>.json")
+    z.add_argument("--test-episodes", type=int, default=None,
+                   help="test episodes per kind (default: the run's)")
+    z.add_argument("--test-seed", type=int, default=0, help="seed of the test episodes")
     v = p.add_argument_group("video (MJX tasks)")
     v.add_argument("--video", action="store_true",
                    help="render greedy test episodes of the run's first member into RUN/video.gif")
@@ -342,6 +415,8 @@ def main(argv=None) -> int:
         return video(args)
     if args.memory:
         return memory(args)
+    if args.test_on is not None:
+        return test_on(args)
     args.figure = args.figure or "curves.png"
     curves = [c for r in args.runs for c in curves_of(Path(r), args.metric)]
     if not curves:

@@ -30,12 +30,19 @@ THESIS_EPOCHS = {"uof_task1": 301, "uof_task2": 801, "uof_task3": 1001, "uof_tas
                  "uof_pyramid": 2001, "uof_rotation": 301}
 TASKS = ("uof_task1", "uof_task2", "uof_task3", "uof_task4", "uof_pyramid", "uof_rotation",
          "uof_rbs1", "uof_rbs2")
+VALID_TASKS = "1, 2, 3, 4, pyramid, rotation, rbs1, rbs2"
 GRID = ("demo", "ae")
 _RESUMABLE = {"epochs", "checkpoint_every", "quiet", "resume", "out"}
 
 
 def fail(message: str):
     cli.fail("train.py", message)
+
+
+def task_name(arg: str) -> str | None:
+    """``1`` / ``pyramid`` / ``uof_task1`` → the registered task name; None if unknown."""
+    name = arg if arg.startswith("uof_") else f"uof_task{arg}" if arg.isdigit() else f"uof_{arg}"
+    return name if name in TASKS else None
 
 
 def build_parser(experiment: str = "uof"):
@@ -94,10 +101,9 @@ def _grid(specs):
 
 def validate(args, experiment: str = "uof") -> dict:
     from mjxa2 import uof
-    task = args.task if args.task.startswith("uof_") else f"uof_task{args.task}" \
-        if args.task.isdigit() else f"uof_{args.task}"
-    if task not in TASKS:
-        fail(f"unknown task {args.task!r}; valid: 1, 2, 3, 4, pyramid, rotation, rbs1, rbs2")
+    task = task_name(args.task)
+    if task is None:
+        fail(f"unknown task {args.task!r}; valid: {VALID_TASKS}")
     if args.mode not in uof.MODES:
         fail(f"unknown mode {args.mode!r}; valid: {', '.join(uof.MODES)}")
     if args.high not in ("universal", "separated"):
@@ -163,6 +169,41 @@ def member_params(config: dict, phase: int):
     return jax.tree.map(lambda *x: jnp.stack(x), *hps)
 
 
+def build(config: dict, env):
+    """The run's option task, low and high agents, loop config and ``vmapped`` constructor
+    (:func:`mjxa2.uof.vmapped` or :func:`mjxa2.hac.vmapped`) on ``env``, from its config."""
+    from mjxa2 import uof
+    from mjxa2.agents import ddpg, giol
+
+    task = uof.option_task(env)
+    low = ddpg.make_ddpg(env.obs_size, env.goal_size, env.action_size,
+                         ddpg.DDPGConfig(tau=0.1, value_clip=(-25.0, 0.0)))
+    if config["experiment"] == "hac":
+        from mjxa2 import hac
+        H = config["horizon"]
+        high = ddpg.make_ddpg(env.obs_size, env.goal_size, env.goal_size,
+                              ddpg.DDPGConfig(tau=0.1, value_clip=(-float(-(-env.episode_length // H)), 0.0)))
+        cfg = hac.HACConfig(horizon=H, **config["run"], test_steps=env.config.test_episode_length)
+        return task, low, high, cfg, hac.vmapped
+    high = giol.make_giol(env.obs_size, 0 if cfg_sep(config) else task.num_options,
+                          task.num_options,
+                          giol.GIOLConfig(value_clip=(-float(env.episode_length), 0.0)))
+    cfg = uof.UOFConfig(**config["run"], test_steps=env.config.test_episode_length)
+    return task, low, high, cfg, uof.vmapped
+
+
+def template(config: dict, env):
+    """The shapes of the run's state (all members) on ``env``, without compiling: the template
+    its checkpoint restores into."""
+    import jax
+    import jax.numpy as jnp
+
+    task, low, high, cfg, vmapped = build(config, env)
+    init, _ = vmapped(task, low, high, cfg)
+    keys = jax.ShapeDtypeStruct((len(config["members"]), 2), jnp.uint32)
+    return jax.eval_shape(init, keys, member_params(config, 0))
+
+
 def main(argv=None, experiment: str = "uof") -> int:
     started = time.monotonic()   # --time-limit counts from here
     args = build_parser(experiment).parse_args(argv)
@@ -192,26 +233,9 @@ def main(argv=None, experiment: str = "uof") -> int:
     from tqdm import tqdm
 
     import envs_mjx
-    from mjxa2 import uof
-    from mjxa2.agents import ddpg, giol
 
     env = envs_mjx.make(config["task"])
-    task = uof.option_task(env)
-    low = ddpg.make_ddpg(env.obs_size, env.goal_size, env.action_size,
-                         ddpg.DDPGConfig(tau=0.1, value_clip=(-25.0, 0.0)))
-    if experiment == "hac":
-        from mjxa2 import hac
-        H = config["horizon"]
-        high = ddpg.make_ddpg(env.obs_size, env.goal_size, env.goal_size,
-                              ddpg.DDPGConfig(tau=0.1, value_clip=(-float(-(-env.episode_length // H)), 0.0)))
-        cfg = hac.HACConfig(horizon=H, **config["run"], test_steps=env.config.test_episode_length)
-        vmapped = hac.vmapped
-    else:
-        high = giol.make_giol(env.obs_size, 0 if cfg_sep(config) else task.num_options,
-                              task.num_options,
-                              giol.GIOLConfig(value_clip=(-float(env.episode_length), 0.0)))
-        cfg = uof.UOFConfig(**config["run"], test_steps=env.config.test_episode_length)
-        vmapped = uof.vmapped
+    task, low, high, cfg, vmapped = build(config, env)
     config["env"] = dataclasses.asdict(env.config)
     config["versions"] = {"jax": jax.__version__, "device": str(jax.devices()[0].device_kind)}
     n = len(config["members"])

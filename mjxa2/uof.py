@@ -296,6 +296,28 @@ def _where_tree(mask, new, old):
     return jax.tree.map(lambda n, o: jnp.where(mask, n, o), new, old)
 
 
+def make_evaluate(task: OptionTask, low, high, cfg: UOFConfig):
+    """Pure ``evaluate(low_state, high_state, key) -> metrics`` of one member: greedy tests of
+    the low level on the demonstrated chains (per-subtask success, the S of A2's adaptive
+    exploration, and the whole chain), then of both levels together — one batched rollout of
+    2 × ``test_episodes`` episodes of ``test_steps`` steps, the first half on the chains. On
+    another task of the same shapes it is the zero-shot test of thesis 5.5.4 (RBS 1/2)."""
+    n, I = cfg.test_episodes, task.num_options
+    test_rollout = make_rollout(task, low, high, cfg.test_steps, cfg.separated)
+
+    def evaluate(low_state, high_state, key):
+        out = test_rollout(low_state, high_state, key, jnp.arange(2 * n) < n)
+        chain_out, high_out = (jax.tree.map(lambda x: x[half], out)
+                               for half in (slice(0, n), slice(n, 2 * n)))
+        ok1, ok2 = ~jnp.any(chain_out["fault"], 1), ~jnp.any(high_out["fault"], 1)
+        return {"subtask_success": option_success(chain_out, I),
+                "low_success": jnp.mean(chain_out["high_success"] & ok1),
+                "success": jnp.mean(high_out["high_success"] & ok2),
+                "actions_per_subtask": actions_per_subtask(high_out, ok2)}
+
+    return evaluate
+
+
 def make_train(task: OptionTask, low, high, cfg: UOFConfig):
     """Pure ``init(key, hp)`` and ``train_epoch(state) -> (state, metrics)`` of one member
     (Algorithm 2); :func:`vmapped` runs members as one program."""
@@ -303,7 +325,7 @@ def make_train(task: OptionTask, low, high, cfg: UOFConfig):
     T, E = env.episode_length, cfg.episodes
     sep, O = cfg.separated, (task.num_outcomes if cfg.separated else 1)
     train_rollout = make_rollout(task, low, high, T, sep)
-    test_rollout = make_rollout(task, low, high, cfg.test_steps, sep)
+    evaluate = make_evaluate(task, low, high, cfg)
     cap = cfg.buffer_capacity                 # transitions per high-level buffer
     G_H = 0 if sep else I                     # high-level goal input
     per_outcome = (lambda f: jax.vmap(f)) if sep else (lambda f: f)
@@ -369,24 +391,10 @@ def make_train(task: OptionTask, low, high, cfg: UOFConfig):
                     "train_high_success": jnp.mean(out["high_success"] & ~faulted),
                     "physics_faults": jnp.sum(faulted).astype(jnp.int32)}
 
-    def evaluate(st: UOFState, key):
-        """Greedy tests: the low level on the demonstrated chains (per-subtask success, the S
-        of A2's adaptive exploration, and the whole chain), then both levels together — one
-        batched rollout of 2 × ``test_episodes`` episodes, the first half on the chains."""
-        n = cfg.test_episodes
-        out = test_rollout(st.low, st.high, key, jnp.arange(2 * n) < n)
-        chain_out, high_out = (jax.tree.map(lambda x: x[half], out)
-                               for half in (slice(0, n), slice(n, 2 * n)))
-        ok1, ok2 = ~jnp.any(chain_out["fault"], 1), ~jnp.any(high_out["fault"], 1)
-        return {"subtask_success": option_success(chain_out, I),
-                "low_success": jnp.mean(chain_out["high_success"] & ok1),
-                "success": jnp.mean(high_out["high_success"] & ok2),
-                "actions_per_subtask": actions_per_subtask(high_out, ok2)}
-
     def train_epoch(st: UOFState):
         st, m = jax.lax.scan(cycle, st, None, length=cfg.cycles)
         key, k_eval = jax.random.split(st.key)
-        ev = evaluate(st, k_eval)
+        ev = evaluate(st.low, st.high, k_eval)
         success = explore.update_success(st.success, ev["subtask_success"], st.hp.tau_s)
         st = st.replace(key=key, success=success, epoch=st.epoch + 1)
         metrics = {k: jnp.sum(v) if k == "physics_faults" else jnp.mean(v) for k, v in m.items()}

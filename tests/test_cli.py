@@ -201,7 +201,8 @@ def test_time_limit_stops_before_an_epoch_that_would_overrun_it(tmp_path):
 def test_uof_run_stops_at_its_time_limit_and_resumes(tmp_path, capsys):
     """The UOF command line's loop end to end: a run whose time limit allows one epoch saves a
     checkpoint after it and stops; --resume continues it to its last epoch; --also adds a
-    grid point, which eval.py --select picks."""
+    grid point, which eval.py --select picks; eval.py --test-on tests the policies zero-shot on
+    RBS 1 and refuses tasks of other shapes and non-UOF runs."""
     from mjxa2 import io
 
     run = tmp_path / "uof"
@@ -222,6 +223,24 @@ def test_uof_run_stops_at_its_time_limit_and_resumes(tmp_path, capsys):
     assert eval_cli.main([str(run), "--select", "demo=0.25", "--figure", str(tmp_path / "f.png")]) == 0
     assert [l.split()[:2] for l in capsys.readouterr().out.splitlines()
             if l.startswith("uof ")] == [["uof", "demo=0.25"]]
+    # zero-shot (thesis 5.5.4): every member's policies on RBS 1, no training
+    assert eval_cli.main([str(run), "--test-on", "rbs1", "--test-episodes", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "trained on uof_task1 for 2 epoch(s), tested on uof_rbs1" in out
+    res = json.loads((run / "test_on_uof_rbs1.json").read_text())
+    assert (res["trained_on"], res["test_on"], res["epoch"], res["test_episodes"]) == (
+        "uof_task1", "uof_rbs1", 2, 3)
+    assert len(res["success"]) == len(res["low_success"]) == 2 == len(res["members"])
+    assert all(0 <= x <= 1 and abs(3 * x - round(3 * x)) < 1e-5 for x in res["success"])  # 3 episodes
+    assert np.asarray(res["subtask_success"]).shape == (2, 3)
+    assert res["own_task_success"] == rows[-1]["success"]
+    for argv, match in (([str(run), "--test-on", "2"], "valid: 1, rbs1"),
+                        ([str(run), "--test-on", "9"], "valid: 1, 2, 3, 4, pyramid"),
+                        ([str(ROOT / "bench" / "results" / "gdk25_fig4_9b"), "--test-on", "rbs1"],
+                         "needs a UOF run")):
+        with pytest.raises(SystemExit) as e:
+            eval_cli.main(argv)
+        assert e.value.code == 2 and match in capsys.readouterr().err
 
 
 def test_also_adds_grid_points_to_one_program(tmp_path, capsys):
