@@ -168,9 +168,10 @@ def _run_env(cfg: dict):
 
 def _same_shapes(a, b) -> bool:
     """Can a UOF policy trained on stacking task ``a`` act on ``b``: the same observation,
-    goal and action sizes and the same subtasks (and outcomes, for separated Qs)."""
-    return ((a.obs_size, a.goal_size, a.action_size, a.subtask_names, a.num_outcomes)
-            == (b.obs_size, b.goal_size, b.action_size, b.subtask_names, b.num_outcomes))
+    goal and action sizes, the same subtasks and the same outcomes (the chains of the tests)."""
+    key = lambda e: (e.obs_size, e.goal_size, e.action_size, tuple(e.subtask_names),
+                     tuple(e.config.outcomes))
+    return key(a) == key(b)
 
 
 def test_on(args) -> int:
@@ -199,7 +200,7 @@ def test_on(args) -> int:
         if not _same_shapes(env, test_env):
             valid = [t.removeprefix("uof_").removeprefix("task") for t in cli_uof.TASKS
                      if _same_shapes(env, envs_mjx.make(t))]
-            fail(f"--test-on {args.test_on}: its shapes or subtasks differ from {cfg['task']}'s "
+            fail(f"--test-on {args.test_on}: its shapes, subtasks or outcomes differ from {cfg['task']}'s "
                  f"(the task of {run}); valid: {', '.join(valid)}")
         jobs.append((run, cfg, env))
 
