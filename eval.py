@@ -404,6 +404,8 @@ def main(argv=None) -> int:
     v.add_argument("--camera", default="front", help="camera of the task's model: front | side")
     v.add_argument("--fps", type=float, default=None, help="GIF frame rate (default real time)")
     args = p.parse_args(argv)
+    if args.test_on is None and (args.test_episodes is not None or args.test_seed != 0):
+        p.error("--test-episodes / --test-seed need --test-on TASK")
 
     from mjxa2 import io
 

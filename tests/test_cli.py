@@ -236,6 +236,7 @@ def test_uof_run_stops_at_its_time_limit_and_resumes(tmp_path, capsys):
     assert res["own_task_success"] == rows[-1]["success"]
     for argv, match in (([str(run), "--test-on", "2"], "valid: 1, rbs1"),
                         ([str(run), "--test-on", "9"], "valid: 1, 2, 3, 4, pyramid"),
+                        ([str(run), "--test-episodes", "3"], "need --test-on TASK"),
                         ([str(ROOT / "bench" / "results" / "gdk25_fig4_9b"), "--test-on", "rbs1"],
                          "needs a UOF run")):
         with pytest.raises(SystemExit) as e:
