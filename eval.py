@@ -120,7 +120,8 @@ def authors_final(curve: dict) -> float | None:
 
 
 def table(curves: list[dict], early: int) -> str:
-    head = (f"{'run':40s} {'task':18s} {'agent':5s} {'variant':7s} {'seeds':>5s} {'epochs':>6s} "
+    w = max([40] + [len(c["label"]) for c in curves])   # the grid point is part of the label
+    head = (f"{'run':{w}s} {'task':18s} {'agent':5s} {'variant':7s} {'seeds':>5s} {'epochs':>6s} "
             f"{'final success':>15s} {f'mean@1-{early}':>10s} {'cap':>5s} {'authors':>7s}")
     lines = [head, "-" * len(head)]
     for c in curves:
@@ -129,7 +130,7 @@ def table(curves: list[dict], early: int) -> str:
         e = s[:early].mean()
         cap = "  -  " if c["cap"] is None else f"{c['cap']:.2f}"
         ref = authors_final(c)
-        lines.append(f"{c['label'][:40]:40s} {c['task']:18s} {c['agent']:5s} {c['variant']:7s} "
+        lines.append(f"{c['label']:{w}s} {c['task']:18s} {c['agent']:5s} {c['variant']:7s} "
                      f"{s.shape[1]:5d} {int(c['epochs'][-1]):6d} "
                      f"{final.mean():7.3f} ± {final.std():5.3f} {e:10.3f} {cap:>5s} "
                      + ("      -" if ref is None else f"{ref:7.2f}"))
@@ -429,6 +430,9 @@ def main(argv=None) -> int:
         if not curves:
             p.error(f"no grid point matches --select {' '.join(args.select)}")
     print(table(curves, args.early))
+    if len({c["run"] for c in curves}) == 1:   # one run: its grid points name the lines
+        curves = [dict(c, label=c["label"][len(Path(c["run"]).name):].strip() or c["variant"])
+                  for c in curves]
     panels = None
     if args.panels:
         runs = dict.fromkeys(c["run"] for c in curves)

@@ -92,7 +92,7 @@ def _draw(ax, curves: list[dict], title: str | None) -> None:
     ax.grid(alpha=0.3)
     if title:
         ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="best")
 
 
 def plot_curves(curves: list[dict], path: Path, title: str | None = None,

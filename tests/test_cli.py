@@ -283,6 +283,17 @@ def test_eval_reads_the_committed_gpu_run(tmp_path, capsys):
     assert eval_cli.authors_final(eta) is None    # not the authors' setting: no reference
 
 
+def test_eval_table_names_every_grid_point(tmp_path, capsys):
+    """The 55-member ChestPush ablation run: ``--select variant=adae`` gives its six τ_S grid
+    points, each row naming its point in full (a long run name does not cut it off)."""
+    run = ROOT / "bench" / "results" / "chest_push_ddpg_gpu_ablations_8ep"
+    assert eval_cli.main([str(run), "--select", "variant=adae",
+                          "--figure", str(tmp_path / "f.png")]) == 0
+    rows = [l for l in capsys.readouterr().out.splitlines() if "variant=" in l]
+    assert [r.split("tau_s=")[1].split()[0] for r in rows] == ["0.3", "0.1", "0.5", "0.7", "0.9", "1"]
+    assert [r.split()[-1] for r in rows] == ["0.12"] + ["-"] * 5   # authors' setting only τ_S 0.3
+
+
 def test_throughput_bench_runs(tmp_path):
     r = subprocess.run([sys.executable, str(ROOT / "bench" / "gdk_throughput.py"), "--smoke",
                         "--envs", "1,16", "--seeds", "1,2", "--out", str(tmp_path)],
