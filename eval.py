@@ -71,6 +71,12 @@ def curves_of(run_dir: Path, metric: str = "success") -> list[dict]:
     return out
 
 
+def by_point(curves: list[dict]) -> list[dict]:
+    """The curves of one run, each named by its grid point alone (its variant if none)."""
+    return [dict(c, label=c["label"][len(Path(c["run"]).name):].strip() or c["variant"])
+            for c in curves]
+
+
 def select(curves: list[dict], specs: list[str]) -> list[dict]:
     """The curves whose members have the given values (``--select NAME=V1,V2``, repeatable;
     NAME any member setting: variant, eta, tau_s, lr; UOF: demo, ae)."""
@@ -430,17 +436,13 @@ def main(argv=None) -> int:
         if not curves:
             p.error(f"no grid point matches --select {' '.join(args.select)}")
     print(table(curves, args.early))
-    if len({c["run"] for c in curves}) == 1:   # one run: its grid points name the lines
-        curves = [dict(c, label=c["label"][len(Path(c["run"]).name):].strip() or c["variant"])
-                  for c in curves]
+    lines = by_point(curves) if len({c["run"] for c in curves}) == 1 else curves
     panels = None
     if args.panels:
         runs = dict.fromkeys(c["run"] for c in curves)
-        panels = [(f"{Path(r).name}: {cs[0]['task']} / {cs[0]['agent']}",
-                   [dict(c, label=c["label"][len(Path(r).name):].strip() or c["variant"])
-                    for c in cs])
+        panels = [(f"{Path(r).name}: {cs[0]['task']} / {cs[0]['agent']}", by_point(cs))
                   for r in runs if (cs := [c for c in curves if c["run"] == r])]
-    io.plot_curves(curves, Path(args.figure), args.title, panels)
+    io.plot_curves(lines, Path(args.figure), args.title, panels)
     print(f"figure: {args.figure}")
     if args.subgoal_figure:
         sub_panels = [(c["label"], [{"label": f"subgoal {i + 1}", "epochs": c["epochs"],
