@@ -24,7 +24,9 @@ def fail(prog: str, message: str):
 class StopAtEpochEnd:
     """Turn the first SIGINT / SIGTERM into a request to stop at the end of the current epoch
     (``asked`` becomes true), so a run cut short by ``timeout --signal=INT`` or Ctrl-C can save
-    a checkpoint and resume; a second signal interrupts at once. Handlers are restored on exit.
+    a checkpoint and resume; a second signal interrupts at once, except during a checkpoint save,
+    which it lets finish first (an interrupted save loses the checkpoint: a 55-member GPU program
+    writes ≈ 13 GB). Handlers are restored on exit.
 
     ``time_limit`` (seconds since ``start``, default: construction) asks the stop by itself
     after the epoch whose successor would end past the limit, judged by the latest epoch's
@@ -41,9 +43,13 @@ class StopAtEpochEnd:
         self._clock = clock or time.monotonic
         self.time_limit = time_limit
         self._start = self._mark = self._clock() if start is None else start
-        self._save_s = 0.0
+        self._save_s, self._saving = 0.0, False
 
     def _handle(self, signum, frame):
+        if self._saving:                   # the save runs on; the run stops after it
+            self.asked = True
+            self._say("stop asked: finishing the checkpoint save first")
+            return
         if self.asked:
             raise KeyboardInterrupt
         self.asked = True
@@ -62,7 +68,11 @@ class StopAtEpochEnd:
                 self._say(f"time limit {self.time_limit:g} s: another epoch (≈ {last:.0f} s) "
                           f"would end past it")
         if every and (epoch % every == 0 or epoch == epochs or self.asked):
-            io.save_checkpoint(out, state)
+            self._saving = True
+            try:
+                io.save_checkpoint(out, state)
+            finally:
+                self._saving = False
             self._save_s = self._clock() - now
         self._mark = self._clock()
         if self.asked:

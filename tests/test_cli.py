@@ -198,6 +198,28 @@ def test_time_limit_stops_before_an_epoch_that_would_overrun_it(tmp_path):
     assert not stop.end_epoch(tmp_path, state, 1, 2, every=0)
 
 
+def test_a_signal_during_a_checkpoint_save_lets_the_save_finish(tmp_path, monkeypatch):
+    """A stop signal that arrives while a checkpoint is being written (the backstop SIGINT of a
+    device call) no longer aborts the save: the checkpoint lands and the run stops after it; a
+    second signal outside a save still interrupts at once."""
+    from mjxa2 import cli, io
+
+    said = []
+    stop = cli.StopAtEpochEnd(say=said.append, clock=lambda: 0.0)
+    stop._handle(None, None)                      # the first signal: stop at the epoch's end
+    real_save = io.save_checkpoint
+
+    def save_hit_by_a_signal(out, state):
+        stop._handle(None, None)                  # arrives mid-save: must not raise
+        real_save(out, state)
+
+    monkeypatch.setattr(io, "save_checkpoint", save_hit_by_a_signal)
+    assert stop.end_epoch(tmp_path, {"w": np.arange(3.0)}, 1, 5, every=5)
+    assert io.has_checkpoint(tmp_path) and "checkpoint save first" in said[1]
+    with pytest.raises(KeyboardInterrupt):
+        stop._handle(None, None)
+
+
 def test_uof_run_stops_at_its_time_limit_and_resumes(tmp_path, capsys):
     """The UOF command line's loop end to end: a run whose time limit allows one epoch saves a
     checkpoint after it and stops; --resume continues it to its last epoch; --also adds a
