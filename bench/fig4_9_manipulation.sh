@@ -37,7 +37,7 @@ for pair in $PAIRS; do
   epochs=$(( EPOCHS < THESIS[$task] ? EPOCHS : THESIS[$task] ))
   run="$OUT_DIR/$task-$agent"
   resume=()
-  if [[ -f "$run/checkpoint.msgpack" ]]; then resume=(--resume)
+  if [[ -f "$run/checkpoint.npys" || -f "$run/checkpoint.msgpack" ]]; then resume=(--resume)
   elif [[ -d "$run" ]]; then rm -rf "$run"; fi   # killed before its first checkpoint: start over
   ${TIMEOUT:+timeout -k 30 --signal=INT $((TIMEOUT + KILL_AFTER))} python train.py a2 --task "$task" \
     --agent "$agent" --grid variant=vanilla,ad,adae --seeds "$SEEDS" --epochs "$epochs" \

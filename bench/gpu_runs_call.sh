@@ -29,7 +29,7 @@ smi=$!
 TIMEOUT=${RUN_S:-400} bash "$SCRIPT" "$RUNS"
 kill $smi
 # $OUT returns at most 8 files: the runs' configs, metrics and logs travel as one archive
-tar czf "$OUT/runs.tgz" --exclude='*.msgpack*' --exclude='*.npz' "$RUNS"
+tar czf "$OUT/runs.tgz" --exclude='*.npys*' --exclude='*.msgpack*' --exclude='*.npz' "$RUNS"
 # the compiled programs, if they fit what $OUT returns (16 MiB a file)
 tar czf "$OUT/jax_cache.tgz" -C "$JAX_COMPILATION_CACHE_DIR" . 2>/dev/null
 [[ $(stat -c %s "$OUT/jax_cache.tgz" 2>/dev/null || echo 0) -le 16000000 ]] || rm -f "$OUT/jax_cache.tgz"

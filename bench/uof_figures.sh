@@ -42,7 +42,7 @@ for name in $RUNS; do
   epochs=$(( EPOCHS < THESIS[$task] ? EPOCHS : THESIS[$task] ))
   run="$OUT_DIR/$name"
   resume=()
-  if [[ -f "$run/checkpoint.msgpack" ]]; then resume=(--resume)
+  if [[ -f "$run/checkpoint.npys" || -f "$run/checkpoint.msgpack" ]]; then resume=(--resume)
   elif [[ -d "$run" ]]; then rm -rf "$run"; fi
   # shellcheck disable=SC2086
   ${TIMEOUT:+timeout -k 30 --signal=INT $((TIMEOUT + 150))} python train.py $cmd --seeds "$SEEDS" \
@@ -53,7 +53,7 @@ fail=0
 for job in $(jobs -p); do wait "$job" || fail=1; done
 if [[ ${ZERO_SHOT:-0} == 1 ]]; then
   for name in $RUNS; do
-    [[ -n ${RBS[$name]:-} && -f $OUT_DIR/$name/checkpoint.msgpack ]] || continue
+    [[ -n ${RBS[$name]:-} && ( -f $OUT_DIR/$name/checkpoint.npys || -f $OUT_DIR/$name/checkpoint.msgpack ) ]] || continue
     python eval.py "$OUT_DIR/$name" --test-on "${RBS[$name]}" >> "$OUT_DIR/$name.log" 2>&1 || fail=1
   done
 fi

@@ -1,10 +1,14 @@
 """Run directories: config, metrics (JSONL), checkpoints, learning-curve figures.
 
 A run directory holds ``config.json`` (everything needed to rebuild the run), ``metrics.jsonl``
-(one line per epoch; per-member values are lists in member order) and ``checkpoint.msgpack``
-(the whole vmapped :class:`~mjxa2.loop.TrainState`, written atomically with
-``flax.serialization``: parameters, optimiser, normaliser, replay buffer, success estimates,
-RNG — so a resumed run continues bit for bit).
+(one line per epoch; per-member values are lists in member order) and ``checkpoint.npys``
+(the whole vmapped :class:`~mjxa2.loop.TrainState`: its leaves in tree order as consecutive
+``.npy`` records of one file, written atomically — parameters, optimiser, normaliser, replay
+buffer, success estimates, RNG — so a resumed run continues bit for bit). Runs of earlier
+versions hold a ``flax.serialization`` ``checkpoint.msgpack``, still read; msgpack was dropped
+for writing because it copies every byte several times (5–18 s per GB on the 2-core CPU; a
+55-member GPU program's 13 GB took more than 70 s), where ``np.save`` writes each array
+straight to the file (0.2–0.3 s per GB on the same CPU, in the same script).
 """
 
 from __future__ import annotations
@@ -18,7 +22,8 @@ import jax
 import numpy as np
 from flax import serialization
 
-CONFIG, METRICS, CHECKPOINT = "config.json", "metrics.jsonl", "checkpoint.msgpack"
+CONFIG, METRICS, CHECKPOINT = "config.json", "metrics.jsonl", "checkpoint.npys"
+LEGACY_CHECKPOINT = "checkpoint.msgpack"
 
 
 def to_jsonable(x: Any) -> Any:
@@ -63,18 +68,40 @@ def truncate_metrics(run_dir: Path, epochs: int) -> None:
 
 
 def save_checkpoint(run_dir: Path, state: Any) -> None:
-    data = serialization.to_bytes(jax.device_get(state))
-    tmp = run_dir / (CHECKPOINT + ".tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, run_dir / CHECKPOINT)
+    tmp = Path(run_dir) / (CHECKPOINT + ".tmp")
+    with open(tmp, "wb") as f:
+        for leaf in jax.tree.leaves(state):
+            np.save(f, np.asarray(jax.device_get(leaf)), allow_pickle=False)
+    os.replace(tmp, Path(run_dir) / CHECKPOINT)
+    (Path(run_dir) / LEGACY_CHECKPOINT).unlink(missing_ok=True)   # superseded by the new one
 
 
 def has_checkpoint(run_dir: Path) -> bool:
-    return (Path(run_dir) / CHECKPOINT).exists()
+    return any((Path(run_dir) / name).exists() for name in (CHECKPOINT, LEGACY_CHECKPOINT))
 
 
 def load_checkpoint(run_dir: Path, template: Any) -> Any:
-    return serialization.from_bytes(template, (Path(run_dir) / CHECKPOINT).read_bytes())
+    """The checkpoint of ``run_dir`` in the structure, shapes and dtypes of ``template``
+    (ValueError where they differ): numpy leaves, Python scalars where the template has them."""
+    path = Path(run_dir) / CHECKPOINT
+    if not path.exists():
+        return serialization.from_bytes(template, (Path(run_dir) / LEGACY_CHECKPOINT).read_bytes())
+    leaves, treedef = jax.tree.flatten(template)
+    restored = []
+    with open(path, "rb") as f:
+        for i, leaf in enumerate(leaves):
+            want = np.asarray(leaf) if isinstance(leaf, (bool, int, float)) else leaf
+            try:
+                x = np.load(f, allow_pickle=False)
+            except (EOFError, ValueError):
+                raise ValueError(f"{path}: {i} arrays, the run's state has {len(leaves)}") from None
+            if (x.shape, x.dtype) != (want.shape, want.dtype):
+                raise ValueError(f"{path}: array {i} is {x.dtype}{list(x.shape)}, the run's state "
+                                 f"has {want.dtype}{list(want.shape)}")
+            restored.append(type(leaf)(x.item()) if want is not leaf else x)
+        if f.read(1):
+            raise ValueError(f"{path}: more arrays than the run's state has ({len(leaves)})")
+    return jax.tree.unflatten(treedef, restored)
 
 
 def _draw(ax, curves: list[dict], title: str | None) -> None:

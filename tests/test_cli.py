@@ -198,6 +198,37 @@ def test_time_limit_stops_before_an_epoch_that_would_overrun_it(tmp_path):
     assert not stop.end_epoch(tmp_path, state, 1, 2, every=0)
 
 
+def test_checkpoint_file_round_trip_mismatch_and_older_runs(tmp_path):
+    """The checkpoint (one file of .npy records) restores every leaf bit for bit in the
+    template's structure, Python scalars included; a state of another shape or leaf count is
+    refused by name; an older run's flax msgpack checkpoint still loads, and the next save
+    replaces it."""
+    import jax
+    import jax.numpy as jnp
+    from flax import serialization
+    from mjxa2 import io
+
+    state = {"w": jnp.arange(6.0).reshape(2, 3), "key": jax.random.PRNGKey(3), "n": 7,
+             "done": jnp.array([True, False])}
+    io.save_checkpoint(tmp_path, state)
+    back = io.load_checkpoint(tmp_path, state)
+    assert back["n"] == 7 and isinstance(back["n"], int)
+    for a, b in zip(jax.tree.leaves(back), jax.tree.leaves(state)):
+        assert np.asarray(a).dtype == np.asarray(b).dtype and np.array_equal(a, b)
+    with pytest.raises(ValueError, match=r"array \d is float32\[2, 3\]"):
+        io.load_checkpoint(tmp_path, {**state, "w": jnp.zeros((3, 3))})
+    with pytest.raises(ValueError, match="4 arrays, the run's state has 5"):
+        io.load_checkpoint(tmp_path, {**state, "x": jnp.zeros(1)})
+    with pytest.raises(ValueError, match="more arrays"):
+        io.load_checkpoint(tmp_path, {k: v for k, v in state.items() if k != "w"})
+    (tmp_path / io.CHECKPOINT).unlink()
+    (tmp_path / io.LEGACY_CHECKPOINT).write_bytes(serialization.to_bytes(jax.device_get(state)))
+    assert io.has_checkpoint(tmp_path)
+    assert np.array_equal(io.load_checkpoint(tmp_path, state)["w"], state["w"])
+    io.save_checkpoint(tmp_path, state)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [io.CHECKPOINT]
+
+
 def test_a_signal_during_a_checkpoint_save_lets_the_save_finish(tmp_path, monkeypatch):
     """A stop signal that arrives while a checkpoint is being written (the backstop SIGINT of a
     device call) no longer aborts the save: the checkpoint lands and the run stops after it; a
