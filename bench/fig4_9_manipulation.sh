@@ -24,8 +24,9 @@ for b in "${blocks[@]}"; do also+=(--also "$b"); done
 TIMEOUT=${TIMEOUT:-}  # seconds: each run stops, checkpoint saved, after its last epoch to end within
                       # them (train.py --time-limit, judged by the latest epoch's duration)
 KILL_AFTER=${KILL_AFTER:-150}  # backstop: SIGINT KILL_AFTER s after TIMEOUT, SIGKILL 30 s later;
-                               # let it cover the stop's checkpoint save: a 55-member program's
-                               # ≈ 13 GB took more than 70 s on an H200 (KILL_AFTER=60 lost it)
+                               # let it cover the stop's checkpoint save (a 55-member program's
+                               # ≈ 13 GB took more than 70 s on an H200 as msgpack, before the
+                               # .npys checkpoints: KILL_AFTER=60 lost it)
 PAIRS=${PAIRS:-"chest_push:ddpg chest_push:sac chest_pick_and_place:ddpg chest_pick_and_place:sac block_stack:ddpg block_stack:sac"}
 declare -A THESIS=([chest_push]=30 [chest_pick_and_place]=50 [block_stack]=100
                   [grid_door_key_15]=30 [grid_door_key_25]=50 [grid_door_key_35]=70)
