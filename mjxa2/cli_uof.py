@@ -6,7 +6,10 @@ Seeds × a grid of demonstration proportions η (``--grid demo=0,0.25,...``) and
 (``--grid ae=1,0``) run as one vmapped program. ``--mode separate`` pre-trains the universal
 option alone on demonstrations for ``--pretrain-epochs`` (thesis: 300), then trains the high
 level on the frozen option (``--epochs`` ≤ ``--pretrain-epochs`` runs the pre-training only, and
-``--resume`` with more epochs carries on); ``parallel`` trains both from scratch. Writes ``config.json``,
+``--resume`` with more epochs carries on); ``parallel`` trains both from scratch. Each training
+episode's high-level goal is that of a subtask drawn among its outcome's chain (thesis Algorithm
+2; ``--final-goal-only``: the end subtask's, as before session 17); tests ask for the end
+subtask. Writes ``config.json``,
 ``metrics.jsonl`` and a checkpoint into ``--out``; ``--resume`` continues. Bad input exits with
 code 2 and one line, before any compilation.
 
@@ -54,6 +57,9 @@ def build_parser(experiment: str = "uof"):
                    help="universal (one goal-conditioned Q) | separated (one Q per outcome, Fig. 5.9)")
     p.add_argument("--demo", type=float, default=0.75, help="demonstration proportion η ∈ [0, 1]")
     p.add_argument("--no-ae", action="store_true", help="plain ε-Gaussian at the low level")
+    p.add_argument("--final-goal-only", action="store_true",
+                   help="UOF: train the high level on each outcome's end goal only (the default "
+                        "draws each episode's goal among its chain's subtasks, thesis Algorithm 2)")
     p.add_argument("--tau-s", type=float, default=0.3, help="success-rate Polyak rate τ_S ∈ (0, 1]")
     p.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
                    help="sweep demo (η) or ae (1/0) in one program")
@@ -151,6 +157,7 @@ def validate(args, experiment: str = "uof") -> dict:
                     "low_updates": args.updates, "high_updates": args.updates,
                     "batch_size": 128, "buffer_capacity": int(args.buffer), "her_k": 4,
                     "test_episodes": args.test_episodes,
+                    **({"sample_goals": not args.final_goal_only} if experiment == "uof" else {}),
                     "separated": args.high == "separated"},
             "checkpoint_every": args.checkpoint_every}
 

@@ -61,8 +61,9 @@ class OptionTask(NamedTuple):
     of this episode's desired outcome in order (the abstract demonstration); ``high_goal(state)
     -> (I,)``: the desired high-level goal g_H+ (binary); ``outcome(state)``: which of the
     ``num_outcomes`` outcomes the episode asks for (the separated high-level baseline keeps one
-    policy per outcome). m_H(s) is derived: subtask i is
-    achieved where ``goal_achieved(m_L(s), option_goals(s)[i])``.
+    policy per outcome); ``subtask_high_goal(state, i) -> (I,)``: the desired high-level goal
+    of subtask i (thesis 5.3.2's g_H+ list; None where the task has no such list). m_H(s) is
+    derived: subtask i is achieved where ``goal_achieved(m_L(s), option_goals(s)[i])``.
     """
     env: Any
     num_options: int
@@ -71,6 +72,7 @@ class OptionTask(NamedTuple):
     high_goal: Callable
     num_outcomes: int = 1
     outcome: Callable = lambda s: jnp.int32(0)
+    subtask_high_goal: Callable | None = None
 
 
 def chain_task(env) -> OptionTask:
@@ -87,7 +89,7 @@ def stacking_task(env) -> OptionTask:
     chains = jnp.asarray(env.chains, jnp.int32)
     return OptionTask(env, env.num_subtasks, env.subtask_goals,
                       lambda s: chains[s.info["outcome"]], env.high_desired_goal,
-                      env.num_outcomes, lambda s: s.info["outcome"])
+                      env.num_outcomes, lambda s: s.info["outcome"], env.high_goal_of_subtask)
 
 
 def option_task(env) -> OptionTask:
@@ -127,6 +129,13 @@ class UOFConfig:
     """test episodes per evaluation (each of the two kinds)"""
     test_steps: int = 50
     """steps of a test episode"""
+    sample_goals: bool = True
+    """each training episode's desired high-level goal drawn uniformly among the subtasks of its
+    outcome's chain (thesis 5.3.2 lists a g_H+ per subtask, "the high-level policy may be asked
+    to achieve" any; Algorithm 2: "Sample a high-level goal"), its demonstration ending at that
+    subtask; False: always the outcome's end subtask (this project before session 17, whose
+    greedy high level never learnt its first choice). Tests always ask for the end subtask; the
+    separated baseline (no goal input) always trains on it"""
     separated: bool = False
     """the separated high-level baseline (thesis Fig. 5.9): one non-goal-conditioned Q per
     outcome (build ``high`` with goal size 0), each with its own buffer of ``buffer_capacity``
@@ -181,12 +190,15 @@ def high_policy(high, separated: bool):
     return act
 
 
-def make_rollout(task: OptionTask, low, high, steps: int, separated: bool = False):
+def make_rollout(task: OptionTask, low, high, steps: int, separated: bool = False,
+                 sample_goals: bool = False):
     """``rollout(low_state, high_state, key, demo[E], low_explore, high_eps)``: E episodes of
     ``steps`` steps with both levels (Algorithm 2's inner loops). A new subtask is chosen at
     step 0 and whenever the current one's low-level goal is achieved: by the demonstration (the
     next subtask of the chain) where ``demo``, else ε-greedy by the high-level Q
-    (``high_eps=None``: greedy). ``low_explore``: per-subtask exploration pytree or None."""
+    (``high_eps=None``: greedy). ``low_explore``: per-subtask exploration pytree or None.
+    ``sample_goals``: each episode's high-level goal is that of a uniformly drawn subtask of its
+    chain (the chain cut there; else the end subtask's)."""
     env, I = task.env, task.num_options
     reset, step = jax.vmap(env.reset), jax.vmap(env.step)
     option_goals, chain, high_goal = (jax.vmap(f) for f in (task.option_goals, task.chain,
@@ -201,6 +213,10 @@ def make_rollout(task: OptionTask, low, high, steps: int, separated: bool = Fals
         s0 = reset(jax.random.split(k_reset, E))
         chains, g_h, outcome = chain(s0), high_goal(s0), outcome_of(s0)
         K, rows = chains.shape[1], jnp.arange(E)
+        if sample_goals:          # the drawn subtask ends the chain (demonstrations stop there)
+            last = jax.random.randint(jax.random.fold_in(key, 1), (E,), 0, K)
+            chains = jnp.where(jnp.arange(K) <= last[:, None], chains, chains[rows, last][:, None])
+            g_h = jax.vmap(task.subtask_high_goal)(s0, chains[rows, last])
 
         def body(carry, xs):
             state, option, ptr, choose, done_h = carry
@@ -324,7 +340,8 @@ def make_train(task: OptionTask, low, high, cfg: UOFConfig):
     env, I = task.env, task.num_options
     T, E = env.episode_length, cfg.episodes
     sep, O = cfg.separated, (task.num_outcomes if cfg.separated else 1)
-    train_rollout = make_rollout(task, low, high, T, sep)
+    sample = cfg.sample_goals and task.subtask_high_goal is not None and not sep
+    train_rollout = make_rollout(task, low, high, T, sep, sample)
     evaluate = make_evaluate(task, low, high, cfg)
     cap = cfg.buffer_capacity                 # transitions per high-level buffer
     G_H = 0 if sep else I                     # high-level goal input

@@ -136,6 +136,26 @@ def test_rollout_switches_option_when_its_goal_is_achieved_and_demos_follow_the_
     assert out["high_goal"].shape == (16, 2) and np.asarray(out["high_goal"])[:, 1].all()
 
 
+def test_sampled_high_level_goals_cut_the_demonstrated_chain():
+    """Algorithm 2's "sample a high-level goal": each episode asks for the g_H+ of a uniformly
+    drawn subtask of its chain, and its demonstration stops at that subtask (a goal of "at A"
+    never demonstrates B); without sampling every episode asks for the end subtask."""
+    env, task, low, high = _setup(None)
+    task = task._replace(subtask_high_goal=lambda s, i: jax.nn.one_hot(i, task.num_options))
+    ls, hs = low.init(jax.random.PRNGKey(0)), high.init(jax.random.PRNGKey(1))
+    demo = jnp.ones(64, bool)
+    ro = jax.jit(uof.make_rollout(task, low, high, 12, sample_goals=True))
+    out = ro(ls, hs, jax.random.PRNGKey(2), demo, low.exploration(jnp.zeros(2), 0, True), 1.0)
+    g, opt = np.asarray(out["high_goal"]), np.asarray(out["option"])
+    asks_a = g[:, 0] == 1
+    assert set(map(tuple, g)) == {(1.0, 0.0), (0.0, 1.0)} and 10 < asks_a.sum() < 54
+    assert (opt[asks_a] == 0).all()                      # "at A": only A is ever demonstrated
+    assert (opt[~asks_a] == 1).any()                     # "at B": the chain goes on to B
+    fixed = jax.jit(uof.make_rollout(task, low, high, 12))
+    g = np.asarray(fixed(ls, hs, jax.random.PRNGKey(2), demo, None, 1.0)["high_goal"])
+    assert (g == [0.0, 1.0]).all()
+
+
 def test_parallel_training_learns_both_levels_on_the_toy_task(tmp_path):
     env, task, low, high = _setup(None)
     cfg = uof.UOFConfig(cycles=10, episodes=8, low_updates=20, high_updates=20,
