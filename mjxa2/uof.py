@@ -133,9 +133,9 @@ class UOFConfig:
     """each training episode's desired high-level goal drawn uniformly among the subtasks of its
     outcome's chain (thesis 5.3.2 lists a g_H+ per subtask, "the high-level policy may be asked
     to achieve" any; Algorithm 2: "Sample a high-level goal"), its demonstration ending at that
-    subtask; False: always the outcome's end subtask (this project before session 17, whose
-    greedy high level never learnt its first choice). Tests always ask for the end subtask; the
-    separated baseline (no goal input) always trains on it"""
+    subtask; False: always the outcome's end subtask (this project before session 17; in its
+    120-epoch task-1 run the greedy high level mostly chose a wrong first subtask). Tests always
+    ask for the end subtask; the separated baseline (no goal input) always trains on it"""
     separated: bool = False
     """the separated high-level baseline (thesis Fig. 5.9): one non-goal-conditioned Q per
     outcome (build ``high`` with goal size 0), each with its own buffer of ``buffer_capacity``
