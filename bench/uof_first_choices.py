@@ -4,7 +4,10 @@ switches: ``python bench/uof_first_choices.py RUN [--episodes 30] [--seed 7]``.
 Runs the run's test rollout (greedy, the end-subtask goal, no demonstrations) from its
 checkpoint, per member, and prints the histogram of the first high-level choice over the
 subtask names and the share of episodes whose first option is never achieved (the rollout
-only chooses again once the current option's goal is reached)."""
+only chooses again once the current option's goal is reached). Then, for the universal
+high level, its values at the reset states: Q(s0, g_H of subtask j, ·), the min of the twin
+heads averaged over the episodes, one row per subtask goal j (the greedy first choice for
+that goal is the row's largest; all near the clip floor −T: no signal yet)."""
 
 from __future__ import annotations
 
@@ -47,6 +50,15 @@ def main(argv=None) -> int:
         hist = ", ".join(f"{n}: {int(c)}" for n, c in zip(names, np.bincount(first, minlength=len(names))))
         print(f"member {i} {member}: first choice {hist}; first option never achieved in "
               f"{stuck.mean():.2f}; success {np.asarray(out['high_success']).mean():.2f}")
+        if ucfg.separated or task.subtask_high_goal is None:
+            continue
+        s0 = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(args.seed), args.episodes))
+        obs = s0.obs["observation"]
+        for j, name in enumerate(names):
+            g = jax.vmap(task.subtask_high_goal)(s0, jnp.full(args.episodes, j))
+            q = np.asarray(high.q_values(one(state.high), obs, g)).mean(axis=0)
+            print(f"  Q(s0, g_H of {name} {np.asarray(g[0]).astype(int).tolist()}, ·): "
+                  + "  ".join(f"{n} {v:6.1f}" for n, v in zip(names, q)))
     return 0
 
 

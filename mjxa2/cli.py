@@ -77,7 +77,8 @@ class StopAtEpochEnd:
         self._mark = self._clock()
         if self.asked:
             self._say(f"stopped after epoch {epoch}" + (
-                f"; continue with --resume --out {out}" if every
+                f" (checkpoint {io.checkpoint_bytes(out) / 1e9:.2f} GB saved in "
+                f"{self._save_s:.1f} s); continue with --resume --out {out}" if every
                 else " (no checkpoint: --checkpoint-every 0)"))
         return self.asked
 

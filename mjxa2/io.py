@@ -76,6 +76,12 @@ def save_checkpoint(run_dir: Path, state: Any) -> None:
     (Path(run_dir) / LEGACY_CHECKPOINT).unlink(missing_ok=True)   # superseded by the new one
 
 
+def checkpoint_bytes(run_dir: Path) -> int:
+    """The size of ``run_dir``'s checkpoint file (0 where it has none)."""
+    path = Path(run_dir) / CHECKPOINT
+    return path.stat().st_size if path.exists() else 0
+
+
 def has_checkpoint(run_dir: Path) -> bool:
     return any((Path(run_dir) / name).exists() for name in (CHECKPOINT, LEGACY_CHECKPOINT))
 

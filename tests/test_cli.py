@@ -143,7 +143,8 @@ def test_resume_matches_straight_run(tmp_path, capsys, monkeypatch):
     handler = signal.getsignal(signal.SIGINT)     # SIG_IGN where the suite runs in the background
     assert train.main(TINY + ["--epochs", "3", "--checkpoint-every", "5", "--out", str(split)]) == 0
     monkeypatch.setattr(io, "append_metrics", append)
-    assert "stopped after epoch 2" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "stopped after epoch 2 (checkpoint" in out and " GB saved in " in out
     assert len(io.load_metrics(split)) == 2 and io.has_checkpoint(split)
     assert signal.getsignal(signal.SIGINT) == handler   # restored
     # a different run in the same directory is refused

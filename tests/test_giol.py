@@ -48,6 +48,11 @@ def test_update_reduces_td_loss_on_a_fixed_batch():
     assert float(loss1) < 0.5 * float(loss0)
     greedy = agent.act(state, b.obs, b.goal, None)
     assert greedy.shape == (64,) and greedy.dtype == jnp.int32
+    # q_values: what the greedy policy maximises, nearer the fixed target than before training
+    np.testing.assert_array_equal(greedy, jnp.argmax(agent.q_values(state, b.obs, b.goal), -1))
+    error = lambda s: np.mean(np.abs(np.asarray(agent.q_values(s, b.obs, b.goal))[
+        np.arange(64), np.asarray(b.action)] - np.asarray(b.reward)))
+    assert error(state) < 0.6 * error(agent.init(jax.random.PRNGKey(1)))
 
 
 def test_epsilon_decays_per_episode():

@@ -79,6 +79,7 @@ class Agent(NamedTuple):
     observe: callable
     epsilon: callable
     td_loss: callable
+    q_values: callable
 
 
 def arrival_value(q_next: jax.Array, action: jax.Array, option_done: jax.Array) -> jax.Array:
@@ -111,9 +112,13 @@ def make_giol(obs_size: int, goal_size: int, num_options: int,
         x = common.inputs(norm, obs, goal)
         return jax.vmap(lambda p: net.apply(p, x))(params)
 
+    def q_values(state: GIOLState, obs, goal):
+        """(B, I) min of the twin heads: what the greedy policy maximises."""
+        return jnp.min(q_twin(state.params, state.norm, obs, goal), axis=0)
+
     def act(state: GIOLState, obs, goal, key, epsilon=None):
         """ε-greedy subtask over the min of the twin heads; ``epsilon=None`` is greedy."""
-        q = jnp.min(q_twin(state.params, state.norm, obs, goal), axis=0)
+        q = q_values(state, obs, goal)
         if epsilon is None:
             return jnp.argmax(q, axis=-1).astype(jnp.int32)
         return explore.epsilon_greedy(key, q, epsilon)
@@ -140,4 +145,4 @@ def make_giol(obs_size: int, goal_size: int, num_options: int,
         frac = jnp.clip(episodes / config.epsilon_episodes, 0.0, 1.0)
         return config.epsilon_start + frac * (config.epsilon_end - config.epsilon_start)
 
-    return Agent(config, init, act, update, common.observe, epsilon, td_loss)
+    return Agent(config, init, act, update, common.observe, epsilon, td_loss, q_values)
