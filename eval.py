@@ -165,7 +165,7 @@ def _saved_config(default, saved):
     return dataclasses.replace(default, **out)
 
 
-def _run_env(cfg: dict):
+def run_env(cfg: dict):
     """The task env a run was trained with (its saved config)."""
     import envs_mjx
     env_cfg = _saved_config(envs_mjx.default_config(cfg["task"]), cfg.get("env", {}))
@@ -203,7 +203,7 @@ def test_on(args) -> int:
                  f"{cfg.get('experiment', cfg.get('agent', '?'))} on {cfg.get('task')}")
         if not io.has_checkpoint(run):
             fail(f"--test-on: {run} has no checkpoint ({io.CHECKPOINT}) to load the policies from")
-        env = _run_env(cfg)
+        env = run_env(cfg)
         if not _same_shapes(env, test_env):
             valid = [t.removeprefix("uof_").removeprefix("task") for t in cli_uof.TASKS
                      if _same_shapes(env, envs_mjx.make(t))]
@@ -271,7 +271,7 @@ def video(args) -> int:
              f"{run} is a {cfg.get('task')} run")
     if not io.has_checkpoint(run):
         fail(f"--video: {run} has no checkpoint ({io.CHECKPOINT}) to load the policy from")
-    env = _run_env(cfg)
+    env = run_env(cfg)
     m = env.mj_model
     cameras = [m.camera(i).name for i in range(m.ncam)]
     if args.camera not in cameras:
@@ -326,7 +326,7 @@ def memory(args) -> int:
     for r in args.runs:
         run = Path(r)
         cfg = io.load_config(run)
-        env = _run_env(cfg)
+        env = run_env(cfg)
         n = len(cfg["members"])
         one = lambda tree: jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), tree)
         if cfg.get("experiment") in ("uof", "hac"):

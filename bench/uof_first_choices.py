@@ -34,7 +34,7 @@ def main(argv=None) -> int:
 
     run = Path(args.run)
     cfg = io.load_config(run)
-    env = ev._run_env(cfg)
+    env = ev.run_env(cfg)
     state = io.load_checkpoint(run, cli_uof.template(cfg, env))
     task, low, high, ucfg, _ = cli_uof.build(cfg, env)
     rollout = jax.jit(uof.make_rollout(task, low, high, ucfg.test_steps, ucfg.separated))
