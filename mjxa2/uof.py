@@ -14,7 +14,8 @@ import jax
 import jax.numpy as jnp
 
 
-def segment_rows(new_segment: jax.Array, goal: jax.Array, length: jax.Array, max_rows: int):
+def segment_rows(new_segment: jax.Array, goal: jax.Array, length: jax.Array, max_rows: int,
+                 keep: jax.Array | None = None):
     """Trajectory rows ``(start_k, end_k, subgoal_k)`` of one episode's option segments.
 
     ``new_segment[t]`` (T,) is True where a high-level action is chosen at step t (step 0
@@ -22,20 +23,22 @@ def segment_rows(new_segment: jax.Array, goal: jax.Array, length: jax.Array, max
     the valid steps. Segment k covers transitions ``[start_k, end_k)``, ``end_k`` being the
     next start (or ``length``), and is stored with the goal of its *first* step (storing the
     last step's instead, as A2's rows do, learned the grasp subtask of UOF task 1 slower in a
-    2-seed CPU comparison: bench/results/uof_task1_cpu/). Returns ``row_start (R,), row_end (R,), row_goal (R, G),
-    n_rows``; segments beyond ``max_rows`` are dropped, so ``max_rows`` should bound the
-    options per episode.
+    2-seed CPU comparison: bench/results/uof_task1_cpu/). ``keep[t]`` (T,): False drops the
+    segment starting at t from the rows (its steps stay in the trajectory; step 0's segment is
+    always kept). Returns ``row_start (R,), row_end (R,), row_goal (R, G), n_rows``; segments
+    beyond ``max_rows`` are dropped, so ``max_rows`` should bound the options per episode.
     """
     t = jnp.arange(new_segment.shape[0])
     starts = (new_segment | (t == 0)) & (t < length)
-    seg = jnp.cumsum(starts) - 1
-    n = jnp.sum(starts)
-    at = jnp.where(starts, seg, max_rows)              # out of range: dropped
+    # the next start after each step (or the length): where a segment beginning there ends
+    nxt = jax.lax.cummin(jnp.where(starts, t, length)[::-1])[::-1]
+    nxt = jnp.concatenate([nxt[1:], jnp.reshape(length, (1,))]).astype(jnp.int32)
+    kept = starts if keep is None else starts & (keep | (t == 0))
+    at = jnp.where(kept, jnp.cumsum(kept) - 1, max_rows)     # out of range: dropped
     row_start = jnp.full(max_rows, length, jnp.int32).at[at].set(t, mode="drop")
-    ends_of = jnp.where(starts & (seg >= 1), seg - 1, max_rows)   # a start ends the previous
-    row_end = jnp.full(max_rows, length, jnp.int32).at[ends_of].set(t, mode="drop")
+    row_end = jnp.full(max_rows, length, jnp.int32).at[at].set(nxt, mode="drop")
     row_goal = jnp.zeros((max_rows, goal.shape[-1]), goal.dtype).at[at].set(goal, mode="drop")
-    return row_start, row_end, row_goal, jnp.minimum(n, max_rows).astype(jnp.int32)
+    return row_start, row_end, row_goal, jnp.minimum(jnp.sum(kept), max_rows).astype(jnp.int32)
 
 
 # --------------------------------------------------------------------------------------------
@@ -228,6 +231,7 @@ def make_rollout(task: OptionTask, low, high, steps: int, separated: bool = Fals
             demo_opt = chains[rows, jnp.minimum(ptr, K - 1)]
             option = jnp.where(choose, jnp.where(demo, demo_opt, picked), option)
             g_l = goals[rows, option]
+            pre = env.goal_achieved(ag, g_l)   # the chosen option's goal already holds
             ex = None if low_explore is None else jax.tree.map(lambda x: x[option], low_explore)
             action = low.act(low_state, obs, g_l, k_l, ex)
             nxt = step(state, action)
@@ -237,7 +241,7 @@ def make_rollout(task: OptionTask, low, high, steps: int, separated: bool = Fals
             r_h = high_reward(m_h2, g_h)
             ptr = jnp.where(b & (demo_opt == option), ptr + 1, ptr)
             out = dict(obs=obs, ag=ag, action=action, goal=g_l, new=choose, option=option,
-                       achieved=b, r_h=r_h, next_obs=nxt.obs["observation"],
+                       pre_achieved=pre, achieved=b, r_h=r_h, next_obs=nxt.obs["observation"],
                        fault=jax.vmap(env.physics_fault)(nxt), before_success=~done_h)
             return (nxt, option, ptr, b, done_h | (r_h == 0)), out
 
@@ -282,13 +286,16 @@ def insert_flat(buf: HighBuffer, tr, valid: jax.Array, capacity: int) -> HighBuf
 
 def store_low(low, low_state, buffer: replay.Buffer, out: dict):
     """A rollout's low-level episodes into the buffer, one trajectory row per option (or
-    subgoal) segment, faulted episodes dropped; the normaliser sees the good ones. Returns
-    ``(low_state, buffer, faulted, length)``."""
+    subgoal) segment, faulted episodes dropped; the normaliser sees the good ones. A segment
+    whose option's goal already holds where it is chosen (``out["pre_achieved"]``) gets no
+    row: Algorithm 2's "while not low level goal achieved" runs no low-level step for it.
+    Returns ``(low_state, buffer, faulted, length)``."""
     E, T = out["new"].shape
     faulted = jnp.any(out["fault"], axis=1)
     length = jnp.where(faulted, 0, T).astype(jnp.int32)
-    start, end, goal, n_rows = jax.vmap(lambda n, g, l: segment_rows(n, g, l, T))(
-        out["new"], out["goal"], length)
+    keep = ~out["pre_achieved"] if "pre_achieved" in out else jnp.ones((E, T), bool)
+    start, end, goal, n_rows = jax.vmap(lambda n, g, l, k: segment_rows(n, g, l, T, k))(
+        out["new"], out["goal"], length, keep)
     buffer = replay.insert(buffer, replay.Episodes(
         out["obs_all"], out["ag_all"], out["action"], length, jnp.zeros(E, bool),
         start, end, goal, n_rows))

@@ -18,6 +18,12 @@ def test_segment_rows_of_a_hand_made_episode():
     # more segments than rows: the first max_rows are kept, the last one ends at the next start
     start, end, g, n = uof.segment_rows(new, goal, jnp.int32(9), max_rows=2)
     assert int(n) == 2 and end.tolist() == [3, 5]
+    # a segment not kept (its option's goal already held) gets no row, the others keep their
+    # bounds; step 0's segment is kept whatever ``keep`` says
+    keep = jnp.ones(10, bool).at[0].set(False).at[5].set(False)
+    start, end, g, n = uof.segment_rows(new, goal, jnp.int32(9), max_rows=6, keep=keep)
+    assert int(n) == 3 and start[:3].tolist() == [0, 3, 6] and end[:3].tolist() == [3, 5, 9]
+    np.testing.assert_array_equal(g[:3, 0], [0, 30, 60])
 
 
 def test_segment_her_never_relabels_across_an_option_boundary():
@@ -151,6 +157,15 @@ def test_sampled_high_level_goals_cut_the_demonstrated_chain():
     assert set(map(tuple, g)) == {(1.0, 0.0), (0.0, 1.0)} and 10 < asks_a.sum() < 54
     assert (opt[asks_a] == 0).all()                      # "at A": only A is ever demonstrated
     assert (opt[~asks_a] == 1).any()                     # "at B": the chain goes on to B
+    # an option chosen where its goal already holds (A re-chosen once A is reached) gets
+    # no replay row (Algorithm 2 runs no low-level step for it); step 0's segment always does
+    new, pre = np.asarray(out["new"]), np.asarray(out["pre_achieved"])
+    assert (new & pre)[asks_a].any()
+    kept = new & ~pre
+    kept[:, 0] = True
+    lb = replay.init(64 * 12, 12, env.obs_size, env.goal_size, 12, (env.action_size,), jnp.float32)
+    lb = uof.store_low(low, ls, lb, out)[1]
+    assert int(lb.cum_rows[-1]) == kept.sum() < (new | (np.arange(12) == 0)).sum()
     fixed = jax.jit(uof.make_rollout(task, low, high, 12))
     g = np.asarray(fixed(ls, hs, jax.random.PRNGKey(2), demo, None, 1.0)["high_goal"])
     assert (g == [0.0, 1.0]).all()
