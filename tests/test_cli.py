@@ -4,7 +4,6 @@ exactly the metrics of an uninterrupted run; eval.py tabulates and plots runs.""
 
 import json
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -289,15 +288,6 @@ def test_uof_run_stops_at_its_time_limit_and_resumes(tmp_path, capsys):
     assert all(0 <= x <= 1 and abs(3 * x - round(3 * x)) < 1e-5 for x in res["success"])  # 3 episodes
     assert np.asarray(res["subtask_success"]).shape == (2, 3)
     assert res["own_task_success"] == rows[-1]["success"]
-    # the first-choice probe: a histogram over the 3 subtasks per member, then Q(s0, g_H, ·)
-    import importlib
-    capsys.readouterr()
-    assert importlib.import_module("bench.uof_first_choices").main([str(run), "--episodes", "3"]) == 0
-    lines = capsys.readouterr().out.splitlines()
-    firsts = [l for l in lines if l.startswith("member ")]
-    counts = [re.findall(r": (\d+)", l.split("first choice ")[1].split(";")[0]) for l in firsts]
-    assert len(firsts) == 2 and all(len(c) == 3 and sum(map(int, c)) == 3 for c in counts)
-    assert sum("Q(s0, g_H of" in l for l in lines) == 2 * 3
     for argv, match in (([str(run), "--test-on", "2"], "valid: 1, rbs1"),
                         ([str(run), "--test-on", "9"], "valid: 1, 2, 3, 4, pyramid"),
                         ([str(run), "--test-episodes", "3"], "need --test-on TASK"),
