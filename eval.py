@@ -173,6 +173,19 @@ def run_env(cfg: dict):
                                          for f in dataclasses.fields(env_cfg)})
 
 
+def load_uof_run(run: Path):
+    """A UOF run's checkpoint for a probe: ``(cfg, env, state, task, low, high, loop_cfg)``,
+    the persistent compilation cache on."""
+    from mjxa2 import cli_uof, io
+
+    cli.use_compilation_cache()
+    cfg = io.load_config(run)
+    env = run_env(cfg)
+    state = io.load_checkpoint(run, cli_uof.template(cfg, env))
+    task, low, high, ucfg, _ = cli_uof.build(cfg, env)
+    return cfg, env, state, task, low, high, ucfg
+
+
 def _same_shapes(a, b) -> bool:
     """Can a UOF policy trained on stacking task ``a`` act on ``b``: the same observation,
     goal and action sizes, the same subtasks and the same outcomes (the chains of the tests)."""

@@ -27,16 +27,12 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=7)
     args = p.parse_args(argv)
     import eval as ev
-    from mjxa2 import cli, cli_uof, io, uof
-    cli.use_compilation_cache()
+    from mjxa2 import uof
     import jax
     import jax.numpy as jnp
 
     run = Path(args.run)
-    cfg = io.load_config(run)
-    env = ev.run_env(cfg)
-    state = io.load_checkpoint(run, cli_uof.template(cfg, env))
-    task, low, high, ucfg, _ = cli_uof.build(cfg, env)
+    cfg, env, state, task, low, high, ucfg = ev.load_uof_run(run)
     rollout = jax.jit(uof.make_rollout(task, low, high, ucfg.test_steps, ucfg.separated))
     names = getattr(env, "subtask_names", [str(i) for i in range(task.num_options)])
     print(f"{run}: epoch {int(np.asarray(state.epoch)[0])}, {args.episodes} greedy test episodes "

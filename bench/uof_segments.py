@@ -27,16 +27,12 @@ def main(argv=None) -> int:
     p.add_argument("--member", type=int, default=0)
     args = p.parse_args(argv)
     import eval as ev
-    from mjxa2 import cli, cli_uof, io, uof
-    cli.use_compilation_cache()
+    from mjxa2 import uof
     import jax
     import jax.numpy as jnp
 
     run = Path(args.run)
-    cfg = io.load_config(run)
-    env = ev.run_env(cfg)
-    state = io.load_checkpoint(run, cli_uof.template(cfg, env))
-    task, low, high, ucfg, _ = cli_uof.build(cfg, env)
+    cfg, env, state, task, low, high, ucfg = ev.load_uof_run(run)
     one = lambda t: jax.tree.map(lambda x: x[args.member], t)
     names = getattr(env, "subtask_names", [str(i) for i in range(task.num_options)])
     print(f"{run}: epoch {int(np.asarray(state.epoch)[0])}, member {args.member} "
