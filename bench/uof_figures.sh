@@ -20,7 +20,9 @@ EPOCHS=${EPOCHS:-100}
 SEEDS=${SEEDS:-3}
 EXTRA=${EXTRA:-}
 TIMEOUT=${TIMEOUT:-}  # seconds: each run stops, checkpoint saved, after its last epoch to end within
-                      # them (train.py --time-limit); a backstop SIGINT 150 s later, SIGKILL 30 s after
+                      # them (train.py --time-limit, judged by the latest epoch's duration)
+KILL_AFTER=${KILL_AFTER:-150}  # backstop: SIGINT KILL_AFTER s after TIMEOUT, SIGKILL 30 s later;
+                               # let it cover the stop's checkpoint save
 declare -A CMD=(
   [fig5_4]="uof --task 2 --grid demo=0,0.25,0.5,0.75,1 --also ae=0"
   [fig5_7]="uof --task 2 --mode separate --pretrain-epochs 300"
@@ -45,7 +47,7 @@ for name in $RUNS; do
   if [[ -f "$run/checkpoint.npys" || -f "$run/checkpoint.msgpack" ]]; then resume=(--resume)
   elif [[ -d "$run" ]]; then rm -rf "$run"; fi
   # shellcheck disable=SC2086
-  ${TIMEOUT:+timeout -k 30 --signal=INT $((TIMEOUT + 150))} python train.py $cmd --seeds "$SEEDS" \
+  ${TIMEOUT:+timeout -k 30 --signal=INT $((TIMEOUT + KILL_AFTER))} python train.py $cmd --seeds "$SEEDS" \
     --epochs "$epochs" --checkpoint-every 1 --quiet --out "$run" ${TIMEOUT:+--time-limit $TIMEOUT} \
     "${resume[@]}" $EXTRA >> "$OUT_DIR/$name.log" 2>&1 &
 done
