@@ -39,9 +39,9 @@ def main(argv=None) -> int:
           f"{cfg['members'][args.member]}, {args.episodes} demonstrated training episodes of "
           f"{env.episode_length} steps")
     for sample in (True, False):
-        rollout = jax.jit(uof.make_rollout(task, low, high, env.episode_length, False, sample))
+        rollout = jax.jit(uof.make_rollout(task, low, high, env.episode_length, False))
         out = rollout(one(state.low), one(state.high), jax.random.PRNGKey(args.seed),
-                      jnp.ones(args.episodes, bool))
+                      jnp.ones(args.episodes, bool), sample_goals=sample)
         starts = np.asarray(out["new"]).copy()
         starts[:, 0] = True
         option, pre = np.asarray(out["option"]), np.asarray(out["pre_achieved"])

@@ -2,14 +2,16 @@
 ``python train.py hac [options]``: the HAC baseline on the same tasks (Fig. 5.8; two DDPG
 levels, the high one proposing continuous subgoals every ``--horizon`` steps).
 
-Seeds × a grid of demonstration proportions η (``--grid demo=0,0.25,...``) and AE on/off
-(``--grid ae=1,0``) run as one vmapped program. ``--mode separate`` pre-trains the universal
+Seeds × a grid of demonstration proportions η (``--grid demo=0,0.25,...``), AE on/off
+(``--grid ae=1,0``) and the two rules below (``--grid sample=1,0``, ``--grid trivial=0,1``) run
+as one vmapped program. ``--mode separate`` pre-trains the universal
 option alone on demonstrations for ``--pretrain-epochs`` (thesis: 300), then trains the high
 level on the frozen option (``--epochs`` ≤ ``--pretrain-epochs`` runs the pre-training only, and
 ``--resume`` with more epochs carries on); ``parallel`` trains both from scratch. Each training
 episode's high-level goal is that of a subtask drawn among its outcome's chain (thesis Algorithm
-2; ``--final-goal-only``: the end subtask's, as before session 17); tests ask for the end
-subtask. Writes ``config.json``,
+2; ``--final-goal-only`` or ``sample=0``: the end subtask's, as before session 17); tests ask
+for the end subtask. An option chosen where its goal already holds gets no low-level replay row
+(Algorithm 2; ``--trivial-segments`` or ``trivial=1``: it gets one, as before session 18). Writes ``config.json``,
 ``metrics.jsonl`` and a checkpoint into ``--out``; ``--resume`` continues. Bad input exits with
 code 2 and one line, before any compilation.
 
@@ -34,7 +36,8 @@ THESIS_EPOCHS = {"uof_task1": 301, "uof_task2": 801, "uof_task3": 1001, "uof_tas
 TASKS = ("uof_task1", "uof_task2", "uof_task3", "uof_task4", "uof_pyramid", "uof_rotation",
          "uof_rbs1", "uof_rbs2")
 VALID_TASKS = "1, 2, 3, 4, pyramid, rotation, rbs1, rbs2"
-GRID = ("demo", "ae")
+GRID = ("demo", "ae", "sample", "trivial")
+SWITCHES = ("ae", "sample", "trivial")   # grid names whose values are 0 or 1
 _RESUMABLE = {"epochs", "checkpoint_every", "quiet", "resume", "out"}
 
 
@@ -60,9 +63,13 @@ def build_parser(experiment: str = "uof"):
     p.add_argument("--final-goal-only", action="store_true",
                    help="UOF: train the high level on each outcome's end goal only (the default "
                         "draws each episode's goal among its chain's subtasks, thesis Algorithm 2)")
+    p.add_argument("--trivial-segments", action="store_true",
+                   help="UOF: give an option chosen where its goal already holds a low-level "
+                        "replay row (the default gives none, Algorithm 2)")
     p.add_argument("--tau-s", type=float, default=0.3, help="success-rate Polyak rate τ_S ∈ (0, 1]")
     p.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
-                   help="sweep demo (η) or ae (1/0) in one program")
+                   help="sweep demo (η), ae (1/0), sample (1/0: --final-goal-only) or trivial "
+                        "(1/0: --trivial-segments) in one program")
     p.add_argument("--also", action="append", default=[], metavar='"NAME=V1,V2 [NAME=...]"',
                    help="more grid points in the same program, a Cartesian block of its own "
                         "(repeatable), e.g. --grid demo=0,0.25,0.5,0.75,1 --also ae=0")
@@ -99,8 +106,8 @@ def _grid(specs):
             fail(f"bad --grid {spec!r}: values must be numbers")
         if name == "demo" and not all(0 <= v <= 1 for v in vals):
             fail(f"--grid demo values must lie in [0, 1], got {values}")
-        if name == "ae" and not set(vals) <= {0.0, 1.0}:
-            fail(f"--grid ae values must be 0 or 1, got {values}")
+        if name in SWITCHES and not set(vals) <= {0.0, 1.0}:
+            fail(f"--grid {name} values must be 0 or 1, got {values}")
         grid[name] = vals
     return grid
 
@@ -142,10 +149,17 @@ def validate(args, experiment: str = "uof") -> dict:
             fail("hac has no adaptive exploration to switch (constant ε-Gaussian); drop ae")
         if args.horizon < 1:
             fail(f"--horizon must be >= 1, got {args.horizon}")
+        if (any("sample" in b or "trivial" in b for b in (grid, *also)) or args.final_goal_only
+                or args.trivial_segments):
+            fail("hac has no option segments or sampled high-level goals; drop "
+                 "sample / trivial, --final-goal-only, --trivial-segments")
     epochs = args.epochs or THESIS_EPOCHS.get(task, 301)
     from mjxa2 import sweep
     base = {"demo": args.demo, "ae": 0.0 if args.no_ae else 1.0}
-    members = [dict(m, ae=bool(m["ae"]))
+    if experiment == "uof":
+        base.update(sample=0.0 if args.final_goal_only else 1.0,
+                    trivial=1.0 if args.trivial_segments else 0.0)
+    members = [dict(m, **{k: bool(m[k]) for k in SWITCHES if k in m})
                for m in sweep.members(list(range(args.seeds)), grid, base, also)]
     extra = {"horizon": args.horizon} if experiment == "hac" else {}
     return {"experiment": experiment, "task": task, "mode": args.mode, "high": args.high,
@@ -157,7 +171,6 @@ def validate(args, experiment: str = "uof") -> dict:
                     "low_updates": args.updates, "high_updates": args.updates,
                     "batch_size": 128, "buffer_capacity": int(args.buffer), "her_k": 4,
                     "test_episodes": args.test_episodes,
-                    **({"sample_goals": not args.final_goal_only} if experiment == "uof" else {}),
                     "separated": args.high == "separated"},
             "checkpoint_every": args.checkpoint_every}
 
@@ -171,8 +184,13 @@ def member_params(config: dict, phase: int):
     import jax.numpy as jnp
 
     from mjxa2 import uof
+    # configs written before the rules were per member: the goal rule in "run" (absent before
+    # session 17: the end goal only); their trivial-row rule is not recorded (the session-19 one)
+    legacy = config["run"].get("sample_goals", False)
     hps = [uof.params(eta=m["demo"], tau_s=config["tau_s"], adaptive=m["ae"],
-                      mode=config["mode"], phase=phase) for m in config["members"]]
+                      mode=config["mode"], phase=phase, sample_goals=m.get("sample", legacy),
+                      trivial_rows=m.get("trivial", False))
+           for m in config["members"]]
     return jax.tree.map(lambda *x: jnp.stack(x), *hps)
 
 
@@ -195,7 +213,8 @@ def build(config: dict, env):
     high = giol.make_giol(env.obs_size, 0 if cfg_sep(config) else task.num_options,
                           task.num_options,
                           giol.GIOLConfig(value_clip=(-float(env.episode_length), 0.0)))
-    cfg = uof.UOFConfig(**config["run"], test_steps=env.config.test_episode_length)
+    run = {k: v for k, v in config["run"].items() if k != "sample_goals"}   # now per member
+    cfg = uof.UOFConfig(**run, test_steps=env.config.test_episode_length)
     return task, low, high, cfg, uof.vmapped
 
 

@@ -132,13 +132,6 @@ class UOFConfig:
     """test episodes per evaluation (each of the two kinds)"""
     test_steps: int = 50
     """steps of a test episode"""
-    sample_goals: bool = True
-    """each training episode's desired high-level goal drawn uniformly among the subtasks of its
-    outcome's chain (thesis 5.3.2 lists a g_H+ per subtask, "the high-level policy may be asked
-    to achieve" any; Algorithm 2: "Sample a high-level goal"), its demonstration ending at that
-    subtask; False: always the outcome's end subtask (this project before session 17; in its
-    120-epoch task-1 run the greedy high level mostly chose a wrong first subtask). Tests always
-    ask for the end subtask; the separated baseline (no goal input) always trains on it"""
     separated: bool = False
     """the separated high-level baseline (thesis Fig. 5.9): one non-goal-conditioned Q per
     outcome (build ``high`` with goal size 0), each with its own buffer of ``buffer_capacity``
@@ -148,13 +141,28 @@ class UOFConfig:
 
 @struct.dataclass
 class UOFParams:
-    """Per-member plain numbers: η, τ_S, AE on/off, and which levels learn (``separate`` mode
-    runs the low level alone with η = 1, then the high level on the frozen option)."""
+    """Per-member plain numbers: η, τ_S, AE on/off, which levels learn (``separate`` mode
+    runs the low level alone with η = 1, then the high level on the frozen option), and the
+    two rules of the training episodes' goals and option rows, so that runs differing in them
+    share one program:
+
+    * ``sample_goals`` (1/0): each training episode's desired high-level goal is drawn
+      uniformly among the subtasks of its outcome's chain (thesis 5.3.2 lists a g_H+ per
+      subtask, "the high-level policy may be asked to achieve" any; Algorithm 2: "Sample a
+      high-level goal"), its demonstration ending at that subtask; 0: always the outcome's
+      end subtask (this project before session 17). Tests always ask for the end subtask; the
+      separated baseline (no goal input) and tasks without per-subtask goals always train on it.
+    * ``trivial_rows`` (1/0): an option segment chosen where its goal already holds gets a
+      low-level replay row (this project before session 18); 0: no row, as Algorithm 2 runs no
+      low-level step "while" the goal is achieved (see :func:`store_low`).
+    """
     eta: jax.Array
     tau_s: jax.Array
     adaptive: jax.Array
     train_low: jax.Array
     train_high: jax.Array
+    sample_goals: jax.Array
+    trivial_rows: jax.Array
 
 
 @struct.dataclass
@@ -193,15 +201,15 @@ def high_policy(high, separated: bool):
     return act
 
 
-def make_rollout(task: OptionTask, low, high, steps: int, separated: bool = False,
-                 sample_goals: bool = False):
-    """``rollout(low_state, high_state, key, demo[E], low_explore, high_eps)``: E episodes of
+def make_rollout(task: OptionTask, low, high, steps: int, separated: bool = False):
+    """``rollout(low_state, high_state, key, demo[E], low_explore, high_eps, sample_goals)``:
+    E episodes of
     ``steps`` steps with both levels (Algorithm 2's inner loops). A new subtask is chosen at
     step 0 and whenever the current one's low-level goal is achieved: by the demonstration (the
     next subtask of the chain) where ``demo``, else ε-greedy by the high-level Q
     (``high_eps=None``: greedy). ``low_explore``: per-subtask exploration pytree or None.
-    ``sample_goals``: each episode's high-level goal is that of a uniformly drawn subtask of its
-    chain (the chain cut there; else the end subtask's)."""
+    ``sample_goals`` (bool, traced or not): each episode's high-level goal is that of a
+    uniformly drawn subtask of its chain (the chain cut there; else the end subtask's)."""
     env, I = task.env, task.num_options
     reset, step = jax.vmap(env.reset), jax.vmap(env.step)
     option_goals, chain, high_goal = (jax.vmap(f) for f in (task.option_goals, task.chain,
@@ -210,16 +218,19 @@ def make_rollout(task: OptionTask, low, high, steps: int, separated: bool = Fals
     high_act = high_policy(high, separated)
     outcome_of = jax.vmap(task.outcome)
 
-    def rollout(low_state, high_state, key, demo, low_explore=None, high_eps=None):
+    def rollout(low_state, high_state, key, demo, low_explore=None, high_eps=None,
+                sample_goals=False):
         E = demo.shape[0]
         k_reset, k_steps = jax.random.split(key)
         s0 = reset(jax.random.split(k_reset, E))
         chains, g_h, outcome = chain(s0), high_goal(s0), outcome_of(s0)
         K, rows = chains.shape[1], jnp.arange(E)
-        if sample_goals:          # the drawn subtask ends the chain (demonstrations stop there)
-            last = jax.random.randint(jax.random.fold_in(key, 1), (E,), 0, K)
+        if sample_goals is not False:   # the drawn subtask ends the chain (demos stop there)
+            drawn = jax.random.randint(jax.random.fold_in(key, 1), (E,), 0, K)
+            last = jnp.where(sample_goals, drawn, K - 1)
             chains = jnp.where(jnp.arange(K) <= last[:, None], chains, chains[rows, last][:, None])
-            g_h = jax.vmap(task.subtask_high_goal)(s0, chains[rows, last])
+            g_h = jnp.where(sample_goals, jax.vmap(task.subtask_high_goal)(s0, chains[rows, last]),
+                            g_h)
 
         def body(carry, xs):
             state, option, ptr, choose, done_h = carry
@@ -284,16 +295,17 @@ def insert_flat(buf: HighBuffer, tr, valid: jax.Array, capacity: int) -> HighBuf
     return HighBuffer(data, (buf.ptr + k) % capacity, jnp.minimum(buf.n + k, capacity))
 
 
-def store_low(low, low_state, buffer: replay.Buffer, out: dict):
+def store_low(low, low_state, buffer: replay.Buffer, out: dict, trivial_rows=False):
     """A rollout's low-level episodes into the buffer, one trajectory row per option (or
     subgoal) segment, faulted episodes dropped; the normaliser sees the good ones. A segment
     whose option's goal already holds where it is chosen (``out["pre_achieved"]``) gets no
-    row: Algorithm 2's "while not low level goal achieved" runs no low-level step for it.
-    Returns ``(low_state, buffer, faulted, length)``."""
+    row unless ``trivial_rows`` (bool, traced or not): Algorithm 2's "while not low level goal
+    achieved" runs no low-level step for it. Returns ``(low_state, buffer, faulted, length)``."""
     E, T = out["new"].shape
     faulted = jnp.any(out["fault"], axis=1)
     length = jnp.where(faulted, 0, T).astype(jnp.int32)
-    keep = ~out["pre_achieved"] if "pre_achieved" in out else jnp.ones((E, T), bool)
+    keep = (~out["pre_achieved"] | trivial_rows if "pre_achieved" in out
+            else jnp.ones((E, T), bool))
     start, end, goal, n_rows = jax.vmap(lambda n, g, l, k: segment_rows(n, g, l, T, k))(
         out["new"], out["goal"], length, keep)
     buffer = replay.insert(buffer, replay.Episodes(
@@ -347,8 +359,8 @@ def make_train(task: OptionTask, low, high, cfg: UOFConfig):
     env, I = task.env, task.num_options
     T, E = env.episode_length, cfg.episodes
     sep, O = cfg.separated, (task.num_outcomes if cfg.separated else 1)
-    sample = cfg.sample_goals and task.subtask_high_goal is not None and not sep
-    train_rollout = make_rollout(task, low, high, T, sep, sample)
+    can_sample = task.subtask_high_goal is not None and not sep
+    train_rollout = make_rollout(task, low, high, T, sep)
     evaluate = make_evaluate(task, low, high, cfg)
     cap = cfg.buffer_capacity                 # transitions per high-level buffer
     G_H = 0 if sep else I                     # high-level goal input
@@ -377,8 +389,10 @@ def make_train(task: OptionTask, low, high, cfg: UOFConfig):
         demo = jax.numpy.arange(E) >= E - jnp.round(st.hp.eta * E)
         explore_low = low.exploration(st.success, st.env_steps, st.hp.adaptive > 0.5)
         out = train_rollout(st.low, st.high, k_roll, demo, explore_low,
-                            high.epsilon(st.episodes.astype(jnp.float32)))
-        low_state, low_buffer, faulted, length = store_low(low, st.low, st.low_buffer, out)
+                            high.epsilon(st.episodes.astype(jnp.float32)),
+                            can_sample and st.hp.sample_goals > 0.5)
+        low_state, low_buffer, faulted, length = store_low(low, st.low, st.low_buffer, out,
+                                                           st.hp.trivial_rows > 0.5)
         g_h = jnp.broadcast_to(out["high_goal"][:, None], (E, T, I))[..., :G_H]
         flat = lambda x: x.reshape(E * T, *x.shape[2:])
         tr = giol.HighTransition(flat(out["obs"]), flat(g_h), flat(out["option"]),
@@ -437,13 +451,15 @@ def vmapped(task: OptionTask, low, high, cfg: UOFConfig):
             jax.jit(jax.vmap(train_epoch), donate_argnums=0))
 
 
-def params(eta=0.75, tau_s=0.3, adaptive=True, mode="parallel", phase=0) -> UOFParams:
+def params(eta=0.75, tau_s=0.3, adaptive=True, mode="parallel", phase=0, sample_goals=True,
+           trivial_rows=False) -> UOFParams:
     """Member parameters; ``separate`` mode: phase 0 trains the option alone on demonstrations
     (η = 1), phase 1 the high level alone on the frozen option."""
     if mode not in MODES:
         raise ValueError(f"unknown mode {mode!r}; valid: {', '.join(MODES)}")
     f = lambda v: jnp.float32(v)
+    rules = f(sample_goals), f(trivial_rows)
     if mode == "separate":
         return UOFParams(f(1.0 if phase == 0 else 0.0), f(tau_s), f(adaptive),
-                         f(phase == 0), f(phase == 1))
-    return UOFParams(f(eta), f(tau_s), f(adaptive), f(1.0), f(1.0))
+                         f(phase == 0), f(phase == 1), *rules)
+    return UOFParams(f(eta), f(tau_s), f(adaptive), f(1.0), f(1.0), *rules)

@@ -80,9 +80,35 @@ def test_bad_input(capsys, argv, match):
     (["uof", "--time-limit", "-1"], "--time-limit must be >= 0 seconds"),
     (["uof", "--also", ""], "--also takes a quoted block"),
     (["hac", "--also", "ae=0"], "hac has no adaptive exploration"),
+    (["uof", "--grid", "trivial=0,2"], "--grid trivial values must be 0 or 1"),
+    (["hac", "--trivial-segments"], "hac has no option segments"),
+    (["hac", "--grid", "sample=1,0"], "hac has no option segments"),
 ])
 def test_uof_bad_input(capsys, argv, match):
     fails(capsys, argv, match)
+
+
+def test_uof_goal_and_row_rules_are_member_parameters():
+    """The three task-1 rules (sampled goals without / with trivial-segment rows, the end goal
+    only) as grid points of one program; the flags set the base point; configs written before
+    the rules were per member read as the code that wrote them."""
+    from mjxa2 import cli_uof
+
+    parse = lambda argv: cli_uof.validate(cli_uof.build_parser().parse_args(argv))
+    config = parse(["--grid", "trivial=0,1", "--also", "sample=0", "--seeds", "2"])
+    assert [(m["seed"], m["sample"], m["trivial"]) for m in config["members"]] == [
+        (0, True, False), (1, True, False), (0, True, True), (1, True, True),
+        (0, False, False), (1, False, False)]
+    assert "sample_goals" not in config["run"]
+    hp = cli_uof.member_params(config, 0)
+    np.testing.assert_array_equal(hp.sample_goals, [1, 1, 1, 1, 0, 0])
+    np.testing.assert_array_equal(hp.trivial_rows, [0, 0, 1, 1, 0, 0])
+    m = parse(["--final-goal-only", "--trivial-segments"])["members"][0]
+    assert (m["sample"], m["trivial"]) == (False, True)
+    old = {**config, "members": [{"seed": 0, "demo": 0.75, "ae": True}]}
+    for run, sample in (({}, 0), ({"sample_goals": True}, 1)):      # before / since session 17
+        hp = cli_uof.member_params({**old, "run": run}, 0)
+        assert (float(hp.sample_goals[0]), float(hp.trivial_rows[0])) == (sample, 0)
 
 
 def test_physics_options_reach_the_env_and_its_saved_config():

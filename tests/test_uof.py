@@ -150,8 +150,9 @@ def test_sampled_high_level_goals_cut_the_demonstrated_chain():
     task = task._replace(subtask_high_goal=lambda s, i: jax.nn.one_hot(i, task.num_options))
     ls, hs = low.init(jax.random.PRNGKey(0)), high.init(jax.random.PRNGKey(1))
     demo = jnp.ones(64, bool)
-    ro = jax.jit(uof.make_rollout(task, low, high, 12, sample_goals=True))
-    out = ro(ls, hs, jax.random.PRNGKey(2), demo, low.exploration(jnp.zeros(2), 0, True), 1.0)
+    ro = jax.jit(uof.make_rollout(task, low, high, 12))
+    out = ro(ls, hs, jax.random.PRNGKey(2), demo, low.exploration(jnp.zeros(2), 0, True), 1.0,
+             jnp.bool_(True))
     g, opt = np.asarray(out["high_goal"]), np.asarray(out["option"])
     asks_a = g[:, 0] == 1
     assert set(map(tuple, g)) == {(1.0, 0.0), (0.0, 1.0)} and 10 < asks_a.sum() < 54
@@ -166,8 +167,13 @@ def test_sampled_high_level_goals_cut_the_demonstrated_chain():
     lb = replay.init(64 * 12, 12, env.obs_size, env.goal_size, 12, (env.action_size,), jnp.float32)
     lb = uof.store_low(low, ls, lb, out)[1]
     assert int(lb.cum_rows[-1]) == kept.sum() < (new | (np.arange(12) == 0)).sum()
-    fixed = jax.jit(uof.make_rollout(task, low, high, 12))
-    g = np.asarray(fixed(ls, hs, jax.random.PRNGKey(2), demo, None, 1.0)["high_goal"])
+    # ``trivial_rows`` (the rule before session 18) gives every segment a row
+    lb = replay.init(64 * 12, 12, env.obs_size, env.goal_size, 12, (env.action_size,), jnp.float32)
+    lb = uof.store_low(low, ls, lb, out, jnp.bool_(True))[1]
+    assert int(lb.cum_rows[-1]) == (new | (np.arange(12) == 0)).sum()
+    # the rule off (traced, as a member's parameter: the same program): every episode asks for B
+    g = np.asarray(ro(ls, hs, jax.random.PRNGKey(2), demo, low.exploration(jnp.zeros(2), 0, True),
+                      1.0, jnp.bool_(False))["high_goal"])
     assert (g == [0.0, 1.0]).all()
 
 
