@@ -79,7 +79,7 @@ def by_point(curves: list[dict]) -> list[dict]:
 
 def select(curves: list[dict], specs: list[str]) -> list[dict]:
     """The curves whose members have the given values (``--select NAME=V1,V2``, repeatable;
-    NAME any member setting: variant, eta, tau_s, lr; UOF: demo, ae)."""
+    NAME any member setting: variant, eta, tau_s, lr; UOF: demo, ae, sample, trivial)."""
     names = sorted({n for c in curves for n in c["values"]})
     wanted = {}
     for spec in specs:
