@@ -53,10 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-extrapolation", action="store_true", help="disable trajectory extrapolation")
     p.add_argument("--subgoal-eval", default="chain",
                    help="per-subgoal success for AE: chain (demonstration-mode tests) | direct")
-    p.add_argument("--substeps", type=int, default=None,
-                   help="gripper tasks: physics steps per 0.04 s control step (default 10)")
-    p.add_argument("--solver", default=None, metavar="IT/LS",
-                   help="gripper tasks: solver / line-search iterations (default 4/8)")
+    cli.add_physics_options(p)
     p.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
                    help="sweep eta, tau_s, lr or variant in one program (repeatable: Cartesian product)")
     p.add_argument("--also", action="append", default=[], metavar='"NAME=V1,V2 [NAME=...]"',
@@ -133,19 +130,7 @@ def validate(args) -> dict:
         fail(f"agent {args.agent} needs a {kind}-action task; valid tasks for it: "
              f"{', '.join(valid) or 'none registered yet'}")
 
-    physics = None
-    if args.substeps is not None or args.solver is not None:
-        if not hasattr(envs_mjx.default_config(args.task), "scene"):
-            gripper = [n for n in envs_mjx.names() if hasattr(envs_mjx.default_config(n), "scene")]
-            fail(f"--substeps / --solver apply to the gripper tasks; valid: {', '.join(gripper)}")
-        if args.substeps is not None and args.substeps < 1:
-            fail(f"--substeps must be >= 1, got {args.substeps}")
-        from envs_mjx import scene
-        try:
-            solver = None if args.solver is None else scene.parse_solver(args.solver)
-        except ValueError as e:
-            fail(str(e))
-        physics = {"substeps": args.substeps, "solver": solver}
+    physics = cli.physics_options(args, args.task, "train.py")
 
     epochs = args.epochs or (DEFAULT_EPOCHS if args.task == DEFAULT_TASK
                              else THESIS_EPOCHS.get(args.task, 50))
@@ -168,17 +153,7 @@ def validate(args) -> dict:
     }
 
 
-def make_env(config: dict):
-    """The run's task, with its ``physics`` overrides (``--substeps``, ``--solver``) if any."""
-    import envs_mjx
-
-    physics = config.get("physics")
-    if not physics:
-        return envs_mjx.make(config["task"])
-    from envs_mjx import scene
-    cfg = scene.with_physics(envs_mjx.default_config(config["task"]).scene, physics["substeps"],
-                             physics["solver"] and tuple(physics["solver"]))
-    return envs_mjx.make(config["task"], scene=cfg)
+make_env = cli.make_env
 
 
 def resolve_out(args, config: dict) -> Path:

@@ -21,6 +21,46 @@ def fail(prog: str, message: str):
     sys.exit(2)
 
 
+def add_physics_options(p: argparse.ArgumentParser) -> None:
+    """``--substeps`` and ``--solver``: cheaper physics for the gripper tasks."""
+    p.add_argument("--substeps", type=int, default=None,
+                   help="gripper tasks: physics steps per 0.04 s control step (default 10)")
+    p.add_argument("--solver", default=None, metavar="IT/LS",
+                   help="gripper tasks: solver / line-search iterations (default 4/8)")
+
+
+def physics_options(args, task: str, prog: str) -> dict | None:
+    """The run config's ``physics`` (``{"substeps", "solver"}``) from ``--substeps`` /
+    ``--solver``, or None; bad values exit with code 2 before anything is compiled."""
+    if args.substeps is None and args.solver is None:
+        return None
+    import envs_mjx
+    from envs_mjx import scene
+    if not hasattr(envs_mjx.default_config(task), "scene"):
+        gripper = [n for n in envs_mjx.names() if hasattr(envs_mjx.default_config(n), "scene")]
+        fail(prog, f"--substeps / --solver apply to the gripper tasks; valid: {', '.join(gripper)}")
+    if args.substeps is not None and args.substeps < 1:
+        fail(prog, f"--substeps must be >= 1, got {args.substeps}")
+    try:
+        solver = None if args.solver is None else scene.parse_solver(args.solver)
+    except ValueError as e:
+        fail(prog, str(e))
+    return {"substeps": args.substeps, "solver": solver}
+
+
+def make_env(config: dict):
+    """The run's task, with its ``physics`` overrides (``--substeps``, ``--solver``) if any."""
+    import envs_mjx
+
+    physics = config.get("physics")
+    if not physics:
+        return envs_mjx.make(config["task"])
+    from envs_mjx import scene
+    cfg = scene.with_physics(envs_mjx.default_config(config["task"]).scene, physics["substeps"],
+                             physics["solver"] and tuple(physics["solver"]))
+    return envs_mjx.make(config["task"], scene=cfg)
+
+
 class StopAtEpochEnd:
     """Turn the first SIGINT / SIGTERM into a request to stop at the end of the current epoch
     (``asked`` becomes true), so a run cut short by ``timeout --signal=INT`` or Ctrl-C can save

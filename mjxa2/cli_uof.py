@@ -89,6 +89,7 @@ def build_parser(experiment: str = "uof"):
                    help="stop (checkpoint saved) after the last epoch that ends within SECONDS "
                         "of the start (0: no limit)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    cli.add_physics_options(p)
     if experiment == "hac":
         p.add_argument("--horizon", type=int, default=10, help="H: low-level steps per subgoal")
     return p
@@ -154,6 +155,7 @@ def validate(args, experiment: str = "uof") -> dict:
             fail("hac has no option segments or sampled high-level goals; drop "
                  "sample / trivial, --final-goal-only, --trivial-segments")
     epochs = args.epochs or THESIS_EPOCHS.get(task, 301)
+    physics = cli.physics_options(args, task, f"train.py {experiment}")
     from mjxa2 import sweep
     base = {"demo": args.demo, "ae": 0.0 if args.no_ae else 1.0}
     if experiment == "uof":
@@ -172,7 +174,8 @@ def validate(args, experiment: str = "uof") -> dict:
                     "batch_size": 128, "buffer_capacity": int(args.buffer), "her_k": 4,
                     "test_episodes": args.test_episodes,
                     "separated": args.high == "separated"},
-            "checkpoint_every": args.checkpoint_every}
+            "checkpoint_every": args.checkpoint_every,
+            **({"physics": physics} if physics else {})}
 
 
 def cfg_sep(config: dict) -> bool:
@@ -258,9 +261,7 @@ def main(argv=None, experiment: str = "uof") -> int:
     import numpy as np
     from tqdm import tqdm
 
-    import envs_mjx
-
-    env = envs_mjx.make(config["task"])
+    env = cli.make_env(config)
     task, low, high, cfg, vmapped = build(config, env)
     config["env"] = dataclasses.asdict(env.config)
     config["versions"] = {"jax": jax.__version__, "device": str(jax.devices()[0].device_kind)}

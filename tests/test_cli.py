@@ -83,9 +83,23 @@ def test_bad_input(capsys, argv, match):
     (["uof", "--grid", "trivial=0,2"], "--grid trivial values must be 0 or 1"),
     (["hac", "--trivial-segments"], "hac has no option segments"),
     (["hac", "--grid", "sample=1,0"], "hac has no option segments"),
+    (["uof", "--substeps", "0"], "--substeps must be >= 1"),
+    (["hac", "--solver", "2"], "--solver takes IT/LS"),
 ])
 def test_uof_bad_input(capsys, argv, match):
     fails(capsys, argv, match)
+
+
+def test_uof_physics_options_reach_the_env():
+    from mjxa2 import cli, cli_uof
+
+    config = cli_uof.validate(cli_uof.build_parser().parse_args(
+        ["--task", "2", "--substeps", "6", "--solver", "2/4"]))
+    assert config["physics"] == {"substeps": 6, "solver": (2, 4)}
+    sc = cli.make_env(config).scene
+    assert (sc.substeps, sc.iterations, sc.ls_iterations) == (6, 2, 4)
+    assert abs(sc.timestep * sc.substeps - 0.04) < 1e-12 and sc.finger_max == 0.05  # the task's own
+    assert "physics" not in cli_uof.validate(cli_uof.build_parser().parse_args([]))
 
 
 def test_uof_goal_and_row_rules_are_member_parameters():
