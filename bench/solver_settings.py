@@ -2,7 +2,8 @@
 ``SceneConfig(iterations, ls_iterations[, timestep, substeps])`` variants: solved episodes out of
 N, and the CPU time of one 50-step batch (a hint of the physics cost; GPU latency is measured by
 mjx_latency.py). A setting is ``IT/LS`` or ``IT/LS@DTxN`` (timestep DT s, N substeps per control
-step; the default is 0.004x10 = 0.04 s).
+step; the default is 0.004x10 = 0.04 s). Each task keeps its own other scene settings; an episode
+runs the task's test length (the UOF stacking tasks) or its episode length.
 
     python bench/solver_settings.py [--tasks block_stack,chest_push,chest_pick_and_place]
                                     [--settings 4/8,2/4,1/4,4/8@0.008x5] [--envs 64]
@@ -12,6 +13,7 @@ step; the default is 0.004x10 = 0.04 s).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -34,7 +36,8 @@ def solved(env, n, seed=0):
             nxt = jax.vmap(env.step)(s, jax.vmap(env.scripted_action)(s))
             hit = env.goal_achieved(nxt.obs["achieved_goal"], jax.vmap(env.final_goal)(nxt))
             return nxt, (hit, jax.vmap(env.physics_fault)(nxt))
-        return jax.lax.scan(body, s, None, length=env.episode_length)[1]
+        steps = getattr(env.config, "test_episode_length", env.episode_length)
+        return jax.lax.scan(body, s, None, length=steps)[1]
     f = jax.jit(run)
     jax.block_until_ready(f(jax.random.PRNGKey(seed + 1)))
     t = time.perf_counter()
@@ -59,8 +62,9 @@ def main(argv=None) -> int:
             solver, _, steps = setting.partition("@")
             it, ls = scene.parse_solver(solver)
             dt, n = (float(steps.split("x")[0]), int(steps.split("x")[1])) if steps else (0.004, 10)
-            env = envs_mjx.make(task, scene=scene.SceneConfig(iterations=it, ls_iterations=ls,
-                                                              timestep=dt, substeps=n))
+            base = envs_mjx.default_config(task).scene
+            env = envs_mjx.make(task, scene=dataclasses.replace(
+                base, iterations=it, ls_iterations=ls, timestep=dt, substeps=n))
             ok, faults, wall = solved(env, a.envs)
             r = {"task": task, "iterations": it, "ls_iterations": ls, "timestep": dt,
                  "substeps": n, "envs": a.envs,

@@ -2,11 +2,12 @@
 task: env steps/s, updates/s, time split and memory for several seed counts in one program.
 
     python bench/uof_throughput.py [--algo uof|hac] [--task uof_task2] [--seeds 1,8,32]
-                                   [--cycles 10] [--out bench/results]
+                                   [--cycles 10] [--substeps 6 --solver 2/4] [--out bench/results]
 
 Each seed count runs the thesis epoch shape (16 episodes per cycle, 40 + 40 updates per cycle,
 30 + 30 test episodes) with ``--cycles`` cycles: the first call compiles, the second is timed.
-Writes ``uof_throughput_<algo>_<task>_<card>.json``.
+Writes ``uof_throughput_<algo>_<task>_<card>[_s<substeps>_<it>-<ls>].json`` (the suffix for
+``--substeps`` / ``--solver``, the cheaper physics of ``train.py uof``).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs_mjx  # noqa: E402
-from mjxa2 import hac, uof  # noqa: E402
+from mjxa2 import cli, hac, uof  # noqa: E402
 from mjxa2.agents import ddpg, giol  # noqa: E402
 
 
@@ -77,6 +78,7 @@ def main(argv=None) -> int:
     p.add_argument("--cycles", type=int, default=10)
     p.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
     p.add_argument("--smoke", action="store_true", help="tiny schedule (a check, not a number)")
+    cli.add_physics_options(p)
     a = p.parse_args(argv)
     if a.algo not in ("uof", "hac"):
         print(f"unknown --algo {a.algo!r}; valid: uof, hac", file=sys.stderr)
@@ -85,16 +87,23 @@ def main(argv=None) -> int:
     if a.task not in valid:
         print(f"unknown task {a.task!r}; valid: {', '.join(valid)}", file=sys.stderr)
         return 2
-    env = envs_mjx.make(a.task, episode_length=4) if a.smoke else envs_mjx.make(a.task)
+    physics = cli.physics_options(a, a.task, "uof_throughput.py")
+    env = cli.make_env({"task": a.task, "physics": physics})
+    if a.smoke:
+        env = envs_mjx.make(a.task, episode_length=4, scene=env.config.scene)
     seeds = [1] if a.smoke else [int(x) for x in a.seeds.split(",")]
     cycles = 1 if a.smoke else a.cycles
     dev = jax.devices()[0]
     card = dev.device_kind.replace(" ", "_") if dev.platform == "gpu" else "cpu"
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / f"uof_throughput_{a.algo}_{a.task}_{card}.json"
+    sc = env.config.scene
+    suffix = f"_s{sc.substeps}_{sc.iterations}-{sc.ls_iterations}" if physics else ""
+    path = out / f"uof_throughput_{a.algo}_{a.task}_{card}{suffix}.json"
     result = {"algo": a.algo, "task": a.task, "device": dev.device_kind, "jax": jax.__version__,
-              "date": time.strftime("%Y-%m-%d"), "loop": []}
+              "date": time.strftime("%Y-%m-%d"),
+              "physics": {"substeps": sc.substeps, "timestep": sc.timestep,
+                          "solver": [sc.iterations, sc.ls_iterations]}, "loop": []}
     for s in seeds:
         r = measure(a.algo, env, s, cycles, a.smoke)
         result["loop"].append(r)
