@@ -298,6 +298,8 @@ def main(argv=None, experiment: str = "uof") -> int:
                     f"low-level (demo chain) {np.mean(m['low_success']):.3f}")
             if "subtask_success" in m:
                 line += f"  subtasks {' '.join(f'{x:.2f}' for x in np.mean(m['subtask_success'], 0))}"
+            if "first_choice" in m:
+                line += f"  first choice {' '.join(f'{x:.2f}' for x in np.mean(m['first_choice'], 0))}"
             tqdm.write(line)
             if stop.end_epoch(out, state, epoch + 1, config["epochs"], config["checkpoint_every"]):
                 break

@@ -335,8 +335,10 @@ def make_evaluate(task: OptionTask, low, high, cfg: UOFConfig):
     """Pure ``evaluate(low_state, high_state, key) -> metrics`` of one member: greedy tests of
     the low level on the demonstrated chains (per-subtask success, the S of A2's adaptive
     exploration, and the whole chain), then of both levels together — one batched rollout of
-    2 × ``test_episodes`` episodes of ``test_steps`` steps, the first half on the chains. On
-    another task of the same shapes it is the zero-shot test of thesis 5.5.4 (RBS 1/2)."""
+    2 × ``test_episodes`` episodes of ``test_steps`` steps, the first half on the chains;
+    ``first_choice`` (I,): the share of the greedy tests whose first option is each subtask (a
+    wrong first option that is never achieved ends the episode's choices). On another task of
+    the same shapes it is the zero-shot test of thesis 5.5.4 (RBS 1/2)."""
     n, I = cfg.test_episodes, task.num_options
     test_rollout = make_rollout(task, low, high, cfg.test_steps, cfg.separated)
 
@@ -348,7 +350,8 @@ def make_evaluate(task: OptionTask, low, high, cfg: UOFConfig):
         return {"subtask_success": option_success(chain_out, I),
                 "low_success": jnp.mean(chain_out["high_success"] & ok1),
                 "success": jnp.mean(high_out["high_success"] & ok2),
-                "actions_per_subtask": actions_per_subtask(high_out, ok2)}
+                "actions_per_subtask": actions_per_subtask(high_out, ok2),
+                "first_choice": jnp.mean(jax.nn.one_hot(high_out["option"][:, 0], I), 0)}
 
     return evaluate
 
