@@ -7,7 +7,10 @@
 # without AE: Fig. 5.4, 5.5, and the task-2 UOF curves of Fig. 5.8 and universal ones of 5.9, in
 # one program), fig5_7 (task 2, separate training), fig5_8_uof1/hac1/hac2 (UOF vs HAC, tasks 1,
 # 2), fig5_9_sep2/3/4 (separated high-level Qs, tasks 2–4) and uni3/uni4 (universal, tasks 3, 4),
-# s5_5_4_pyramid / s5_5_4_rotation (the additional tasks of 5.5.4). ZERO_SHOT=1: afterwards the
+# s5_5_4_pyramid / s5_5_4_rotation (the additional tasks of 5.5.4), uof1_rules (task 1: sampled
+# goals without / with rows for trivial option segments, and the end goal only, in one
+# program; README, "UOF task 1"). EXTRA="--substeps 6 --solver 2/4": the cheaper physics (on
+# the 2-core CPU a task-1 epoch in ≈ 0.55× the time; README). ZERO_SHOT=1: afterwards the
 # task 1 / 2 agents (fig5_8_uof1, fig5_4) are tested on RBS 1 / 2 without training (eval.py
 # --test-on; RUN/test_on_uof_rbs*.json) — once, at the end of the last call.
 # Programs side by side share the GPU by time slices (no gain over one after the other).
@@ -31,6 +34,7 @@ declare -A CMD=(
   [fig5_9_sep2]="uof --task 2 --high separated" [fig5_9_sep3]="uof --task 3 --high separated"
   [fig5_9_uni3]="uof --task 3" [fig5_9_sep4]="uof --task 4 --high separated" [fig5_9_uni4]="uof --task 4"
   [s5_5_4_pyramid]="uof --task pyramid" [s5_5_4_rotation]="uof --task rotation"
+  [uof1_rules]="uof --task 1 --grid trivial=0,1 --also sample=0"
 )
 declare -A THESIS=([1]=301 [2]=801 [3]=1001 [4]=1501 [pyramid]=2001 [rotation]=301)
 declare -A RBS=([fig5_8_uof1]=rbs1 [fig5_4]=rbs2)
