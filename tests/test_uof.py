@@ -192,9 +192,9 @@ def test_parallel_training_learns_both_levels_on_the_toy_task(tmp_path):
     assert float(jnp.mean(m["low_success"])) > 0.5, m["low_success"]
     assert float(jnp.mean(m["success"])) > max(0.5, first + 0.3), (first, m["success"])
     assert 1.0 <= float(jnp.mean(m["actions_per_subtask"])) <= 12.0
-    first = np.asarray(m["first_choice"])                 # (members, I) shares of the tests
-    assert first.shape == (2, 2) and (first >= 0).all()
-    np.testing.assert_allclose(first.sum(1), 1.0, atol=1e-6)
+    choice = np.asarray(m["first_choice"])                # (members, I) shares of the tests
+    assert choice.shape == (2, 2) and (choice >= 0).all()
+    np.testing.assert_allclose(choice.sum(1), 1.0, atol=1e-6)
     assert int(st.episodes[0]) == 6 * 10 * 8
     assert_restores_as_the_same_program(st, tmp_path)
 
