@@ -206,8 +206,8 @@ def make_rollout(task: OptionTask, low, high, steps: int, separated: bool = Fals
     E episodes of ``steps`` steps with both levels (Algorithm 2's inner loops). A new subtask
     is chosen at step 0 and whenever the current one's low-level goal is achieved: by the
     demonstration (the next subtask of the chain) where ``demo``, else ε-greedy by the
-    high-level Q (``high_eps=None``: greedy). ``low_explore``: per-subtask exploration pytree or None.
-    ``sample_goals`` (bool, traced or not): each episode's high-level goal is that of a
+    high-level Q (``high_eps=None``: greedy). ``low_explore``: per-subtask exploration pytree
+    or None. ``sample_goals`` (bool, traced or not): each episode's high-level goal is that of a
     uniformly drawn subtask of its chain (the chain cut there; else the end subtask's)."""
     env, I = task.env, task.num_options
     reset, step = jax.vmap(env.reset), jax.vmap(env.step)
