@@ -11,9 +11,9 @@ level on the frozen option (``--epochs`` ≤ ``--pretrain-epochs`` runs the pre-
 episode's high-level goal is that of a subtask drawn among its outcome's chain (thesis Algorithm
 2; ``--final-goal-only`` or ``sample=0``: the end subtask's, as before session 17); tests ask
 for the end subtask. An option chosen where its goal already holds gets no low-level replay row
-(Algorithm 2; ``--trivial-segments`` or ``trivial=1``: it gets one, as before session 18). Writes ``config.json``,
-``metrics.jsonl`` and a checkpoint into ``--out``; ``--resume`` continues. Bad input exits with
-code 2 and one line, before any compilation.
+(Algorithm 2; ``--trivial-segments`` or ``trivial=1``: it gets one, as before session 18).
+Writes ``config.json``, ``metrics.jsonl`` and a checkpoint into ``--out``; ``--resume``
+continues. Bad input exits with code 2 and one line, before any compilation.
 
 Settings (thesis 5.4.1; original-code-notes.md): both levels Adam 1e-3, batch 128, γ 0.98,
 Polyak τ 0.1, 40 steps per cycle; low-level targets clipped to [−25, 0], high-level to [−T, 0];
