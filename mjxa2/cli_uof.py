@@ -74,6 +74,7 @@ def build_parser(experiment: str = "uof"):
                    help="more grid points in the same program, a Cartesian block of its own "
                         "(repeatable), e.g. --grid demo=0,0.25,0.5,0.75,1 --also ae=0")
     p.add_argument("--seeds", type=int, default=3, help="seeds, run as one program")
+    p.add_argument("--seed-start", type=int, default=0, help="first seed")
     p.add_argument("--epochs", type=int, default=None, help="epochs (default: the authors')")
     p.add_argument("--pretrain-epochs", type=int, default=300,
                    help="separate mode: epochs of option pre-training")
@@ -130,7 +131,8 @@ def validate(args, experiment: str = "uof") -> dict:
                              ("--episodes", args.episodes, 1), ("--updates", args.updates, 0),
                              ("--test-episodes", args.test_episodes, 1),
                              ("--pretrain-epochs", args.pretrain_epochs, 1),
-                             ("--checkpoint-every", args.checkpoint_every, 0)):
+                             ("--checkpoint-every", args.checkpoint_every, 0),
+                             ("--seed-start", args.seed_start, 0)):
         if value < low:
             fail(f"{name} must be >= {low}, got {value}")
     if args.time_limit < 0:
@@ -162,7 +164,8 @@ def validate(args, experiment: str = "uof") -> dict:
         base.update(sample=0.0 if args.final_goal_only else 1.0,
                     trivial=1.0 if args.trivial_segments else 0.0)
     members = [dict(m, **{k: bool(m[k]) for k in SWITCHES if k in m})
-               for m in sweep.members(list(range(args.seeds)), grid, base, also)]
+               for m in sweep.members(list(range(args.seed_start, args.seed_start + args.seeds)),
+                                         grid, base, also)]
     extra = {"horizon": args.horizon} if experiment == "hac" else {}
     return {"experiment": experiment, "task": task, "mode": args.mode, "high": args.high,
             **extra, "epochs": epochs,

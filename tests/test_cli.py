@@ -72,6 +72,7 @@ def test_bad_input(capsys, argv, match):
     (["uof", "--pretrain-epochs", "0"], "--pretrain-epochs must be >= 1"),
     (["uof", "--resume"], "--resume needs --out"),
     (["uof", "--seeds", "0"], "--seeds must be >= 1"),
+    (["uof", "--seed-start", "-1"], "--seed-start must be >= 0"),
     (["uof", "--high", "flat"], "valid: universal, separated"),
     (["hac", "--mode", "separate", "--epochs", "400"], "hac trains both of its levels"),
     (["hac", "--grid", "ae=1,0"], "hac has no adaptive exploration"),
@@ -117,6 +118,7 @@ def test_uof_goal_and_row_rules_are_member_parameters():
     hp = cli_uof.member_params(config, 0)
     np.testing.assert_array_equal(hp.sample_goals, [1, 1, 1, 1, 0, 0])
     np.testing.assert_array_equal(hp.trivial_rows, [0, 0, 1, 1, 0, 0])
+    assert [m["seed"] for m in parse(["--seeds", "2", "--seed-start", "2"])["members"]] == [2, 3]
     m = parse(["--final-goal-only", "--trivial-segments"])["members"][0]
     assert (m["sample"], m["trivial"]) == (False, True)
     old = {**config, "members": [{"seed": 0, "demo": 0.75, "ae": True}]}
