@@ -71,7 +71,7 @@ def hold(env, n, key, grip, place, steps=10):
             return (nxt, since), bit & held & (since <= steps)
         T = env.config.test_episode_length + steps
         (_, since), kept = jax.lax.scan(body, (s, -jnp.ones(n, jnp.int32)), None, length=T)
-        return since >= steps, kept.sum(0)
+        return since >= steps, kept.sum(0)   # reached with its whole window inside the scan
     reached, kept = map(np.asarray, jax.jit(run)(key))
     return {"grip": grip, "reached": int(reached.sum()), "mean_steps_kept": float(kept.mean()),
             "all_kept": int((kept == steps).sum())}
