@@ -118,7 +118,8 @@ def main(argv=None) -> int:
         place = next(i for i, name in enumerate(env.subtask_names) if name.startswith("place"))
         block = int(env._block[place])
         key = jax.random.PRNGKey(0)
-        rec = {"task": a.task, "setting": setting, "envs": a.envs, "margin": margin(env, a.envs, key),
+        rec = {"task": a.task, "setting": setting, "envs": a.envs,
+               "margin": margin(env, a.envs, key),
                "hold": [hold(env, a.envs, key, g, place) for g in GRIPS],
                "shake": [shake(env, a.envs, key, g, block) for g in GRIPS]}
         print(json.dumps(rec), flush=True)
