@@ -388,7 +388,8 @@ def main(argv=None) -> int:
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("runs", nargs="+", help="run directories written by train.py")
     p.add_argument("--figure", default=None,
-                   help="learning-curve figure to write (default curves.png; none with --video)")
+                   help="learning-curve figure to write (default curves.png; none with --video, "
+                        "or with --subgoal-figure alone)")
     p.add_argument("--title", default=None, help="figure title")
     p.add_argument("--subgoal-figure", default=None,
                    help="also draw the per-subgoal success of the demonstration-mode tests "
@@ -440,7 +441,8 @@ def main(argv=None) -> int:
         return memory(args)
     if args.test_on is not None:
         return test_on(args)
-    args.figure = args.figure or "curves.png"
+    if args.figure is None and not args.subgoal_figure:
+        args.figure = "curves.png"
     curves = [c for r in args.runs for c in curves_of(Path(r), args.metric)]
     if not curves:
         p.error("the runs have no finished epoch yet")
@@ -455,8 +457,9 @@ def main(argv=None) -> int:
         runs = dict.fromkeys(c["run"] for c in curves)
         panels = [(f"{Path(r).name}: {cs[0]['task']} / {cs[0]['agent']}", by_point(cs))
                   for r in runs if (cs := [c for c in curves if c["run"] == r])]
-    io.plot_curves(lines, Path(args.figure), args.title, panels)
-    print(f"figure: {args.figure}")
+    if args.figure:
+        io.plot_curves(lines, Path(args.figure), args.title, panels)
+        print(f"figure: {args.figure}")
     if args.subgoal_figure:
         sub_panels = [(c["label"], [{"label": f"subgoal {i + 1}", "epochs": c["epochs"],
                                      "success": c["subgoal_success"][..., i]}

@@ -455,8 +455,11 @@ def test_fig4_9_manipulation_script_resumes_in_chunks(tmp_path):
     assert "resumed from epoch 1" in (tmp_path / "grid_door_key_15-dqn.log").read_text()
 
 
-def test_eval_draws_the_subgoal_curves(tmp_path):
+def test_eval_draws_the_subgoal_curves(tmp_path, monkeypatch):
     run = str(ROOT / "bench" / "results" / "gdk25_fig4_9b")
     sub = tmp_path / "sub.png"
     assert eval_cli.main([run, "--figure", str(tmp_path / "f.png"), "--subgoal-figure", str(sub)]) == 0
     assert sub.stat().st_size > 10_000   # three panels (one per variant) of three subgoal curves
+    monkeypatch.chdir(tmp_path)
+    assert eval_cli.main([run, "--subgoal-figure", "alone.png"]) == 0
+    assert (tmp_path / "alone.png").exists() and not (tmp_path / "curves.png").exists()
