@@ -274,3 +274,35 @@ def test_separated_high_level_policies_keep_one_buffer_per_outcome_and_learn():
     n = np.asarray(st.high_buffer.n[0])
     assert n.sum() == 6 * 10 * 8 * 12 and (n > 0.3 * n.sum()).all()      # every step, once
     assert float(m["success"][0]) > 0.5, m["success"]
+
+
+def test_place_probe_tells_placed_dropped_and_never_lifted_episodes():
+    """bench/uof_place_rollouts.py's classifier on three hand-made episodes (block 1 moved by
+    option 1 = place): placed after a lift, lifted then fallen out below the fingers back onto
+    the table, never lifted from a grasp 1 cm high."""
+    import sys
+    from pathlib import Path
+    from types import SimpleNamespace
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    from uof_place_rollouts import classify
+
+    E, T, rest, up = 3, 5, 0.16 + 0.025, 0.22
+    ag = np.zeros((E, T + 1, 10))
+    ag[..., 3] = 0.05
+    block_z = np.array([[rest, rest, up, up, up, up],        # placed at step 3
+                        [rest, rest, up, rest, rest, rest],  # lifted, then dropped
+                        [rest] * 6])                         # never lifted
+    tip_z = block_z.copy()
+    tip_z[1, 3:] = 0.25                                       # the fingers stay up, empty
+    tip_z[2] += 0.01                                          # a high grasp
+    ag[..., 2], ag[..., 9] = tip_z, block_z                  # tip z, block 1 z
+    out = {"option": np.array([[0, 1, 1, 1, 2], [0, 1, 1, 1, 1], [0, 1, 1, 1, 1]]),
+           "achieved": np.array([[1, 0, 0, 1, 0], [1, 0, 0, 0, 0], [1, 0, 0, 0, 0]], bool),
+           "ag_all": ag, "goal": np.zeros((E, T, 10)),
+           "action": np.zeros((E, T, 4)) - np.array([0, 0, 0, 1.0])}
+    env = SimpleNamespace(block_half=lambda: np.full((2, 3), 0.025))
+    r = classify(out, env, place=1, block=1)
+    assert (r["grasped"], r["placed"], r["dropped"], r["never_lifted"]) == (3, 1, 1, 1)
+    assert r["dropped_fell_below"] == 1 and r["dropped_fingers_opening"] == 0
+    assert r["carried"] == 0 and r["median_steps_to_place"] == 2
+    assert r["grasp_tip_above_centre"] == {"dropped": 0.0, "kept": 0.005}

@@ -1,0 +1,155 @@
+"""How a UOF run's option does on *place* in its own training episodes:
+``python bench/uof_place_rollouts.py RUN [--physics default|SUBSTEPS:IT/LS] [--greedy]``.
+
+From the run's checkpoint, each member's demonstrated training rollout (every episode follows
+the chain grasp → place → end, end goal only) with the run's low-level exploration (AE from
+the saved success rates; ``--greedy``: none), under the run's physics or, with ``--physics``,
+another one (does the policy place better under dynamics it was not trained on?). Per member,
+of the episodes whose grasp subtask was achieved:
+
+* **outcome** — placed; never lifted the moved block (1 cm); lifted and **dropped** it (off
+  the fingers, ‖tip − block‖ ≥ 0.015, and back on the table) — of those, how many with the
+  fingers commanded open at the step it left them, how many fell out below the fingers (tip
+  7.5 mm above it), how many were within 1 cm of another block; carried at the end; other;
+* **why** — the tip's height above the block centre where grasp was achieved (median, dropped
+  vs kept episodes; the grasp threshold 0.02 admits up to 2 cm), the z action at the step the
+  block left the fingers, the finger action while carrying (−1 closed, 0 the block's width);
+* **place** — median steps from grasp to place, and at the place step closest to g_place the
+  median ‖m_L − g_place‖ (threshold 0.02) and its parts (tip, width, moved and other blocks).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+HELD = 0.015                  # tip–block distance of a block between the fingers
+ON_TABLE, LIFTED = 0.005, 0.01  # block z above its rest on the table: back down; lifted
+NEAR = 0.01                     # centre distance beyond touching: "at the other block"
+
+
+def classify(out, env, place: int, block: int) -> dict:
+    """Per-episode place outcome of one member's rollout ``out`` (arrays, (E, T, ...))."""
+    from envs_mjx import scene
+
+    option, achieved = np.asarray(out["option"]), np.asarray(out["achieved"])
+    ag = np.asarray(out["ag_all"])[:, 1:]                   # m_L after each step
+    goal = np.asarray(out["goal"])                          # the chosen option's g_L
+    tip, pos = ag[..., :3], ag[..., 4 + 3 * block:7 + 3 * block]
+    held = np.linalg.norm(tip - pos, axis=-1) < HELD
+    rest = scene.TABLE_Z + env.block_half()[block, 2]
+    on_table, up = pos[..., 2] < rest + ON_TABLE, pos[..., 2] > rest + LIFTED
+    in_place = option == place
+    reached = in_place.any(1)
+    done = in_place & achieved
+    placed = done.any(1)
+    first_done = np.where(placed, done.argmax(1), option.shape[1])
+    t = np.arange(option.shape[1])[None]
+    before = in_place & (t < first_done[:, None])
+    was_up = np.maximum.accumulate(before & up, axis=1)
+    lifted = was_up[:, -1] & reached & ~placed
+    dropped = lifted & (before & was_up & ~held & on_table).any(1)
+    carried = lifted & ~dropped & held[:, -1] & up[:, -1]
+    lost = before & was_up & ~held                          # the step the block left the fingers
+    t_lost = lost.argmax(1)
+    grip = np.asarray(out["action"])[..., -1]
+    opened = grip[np.arange(len(t_lost)), t_lost] > 0
+    carrying = before & was_up & held
+    blocks = ag[..., 4:].reshape(*ag.shape[:2], -1, 3)
+    gap = np.linalg.norm(np.delete(blocks, block, axis=2) - pos[..., None, :], axis=-1).min(-1)
+    e_ = np.arange(len(t_lost))
+    near = gap[e_, np.maximum(t_lost - 1, 0)] < 2 * env.block_half()[block, 0] + NEAR
+    fell = (tip[e_, t_lost, 2] - pos[e_, t_lost, 2]) > HELD / 2   # the block below the fingers
+    start_ = np.where(reached, in_place.argmax(1), 0)
+    grasp_dz = tip[e_, start_, 2] - pos[e_, start_, 2]            # tip above the block centre
+    dz_action = np.asarray(out["action"])[e_, t_lost, 2]
+    start = start_
+    dist = np.where(in_place, np.linalg.norm(ag - goal, axis=-1), np.inf)
+    best = dist.argmin(1)
+    e = np.arange(option.shape[0])
+    diff = (ag - goal)[e, best]
+    others = np.delete(diff[:, 4:].reshape(len(e), -1, 3), block, axis=1).reshape(len(e), -1)
+    med_of = lambda x: round(float(np.median(x)), 4) if x.size else None
+    med = lambda x: round(float(np.median(x[reached])), 4) if reached.any() else None
+    return {"grasped": int(reached.sum()), "placed": int(placed.sum()),
+            "never_lifted": int((reached & ~placed & ~lifted).sum()),
+            "dropped": int(dropped.sum()), "dropped_fingers_opening": int((dropped & opened).sum()),
+            "dropped_at_other_block": int((dropped & near).sum()),
+            "dropped_fell_below": int((dropped & fell).sum()),
+            "grasp_tip_above_centre": {
+                "dropped": med_of(grasp_dz[dropped]),
+                "kept": med_of(grasp_dz[reached & ~dropped])},
+            "z_action_when_lost": med_of(dz_action[dropped]),
+            "carried": int(carried.sum()),
+            "median_grip_carrying": (round(float(np.median(grip[carrying])), 3)
+                                     if carrying.any() else None),
+            "lifted_other": int((lifted & ~dropped & ~carried).sum()),
+            "median_steps_to_place": (int(np.median((first_done - start)[placed]))
+                                      if placed.any() else None),
+            "closest": {"distance": med(dist[e, best]),
+                        "tip": med(np.linalg.norm(diff[:, :3], axis=-1)),
+                        "width": med(np.abs(diff[:, 3])),
+                        "moved_block": med(np.linalg.norm(diff[:, 4 + 3 * block:7 + 3 * block],
+                                                          axis=-1)),
+                        "other_blocks": med(np.linalg.norm(others, axis=-1))}}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("run")
+    p.add_argument("--physics", default=None, help="default | SUBSTEPS:IT/LS (default: the run's)")
+    p.add_argument("--episodes", type=int, default=256)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--greedy", action="store_true", help="no exploration noise")
+    p.add_argument("--out", default=None, help="JSON-lines file to append the record to")
+    args = p.parse_args(argv)
+    import eval as ev
+    import jax
+    import jax.numpy as jnp
+    from mjxa2 import cli, cli_uof, uof
+    from uof_place_physics import physics
+
+    run = Path(args.run)
+    cfg, env, state, task, low, high, _ = ev.load_uof_run(run)
+    setting = args.physics or ("default" if not cfg.get("physics") else
+                               "{substeps}:{0}/{1}".format(*cfg["physics"]["solver"],
+                                                           substeps=cfg["physics"]["substeps"]))
+    if args.physics is not None:
+        env = cli.make_env({"task": cfg["task"], "physics": physics(args.physics)})
+        task, low, high, _, _ = cli_uof.build(cfg, env)
+    place = next(i for i, name in enumerate(env.subtask_names) if name.startswith("place"))
+    block = int(env._block[place])
+    rollout = jax.jit(uof.make_rollout(task, low, high, env.episode_length, False))
+    epoch = int(np.asarray(state.epoch)[0])
+    rec = {"run": str(run), "epoch": epoch, "physics": setting, "episodes": args.episodes,
+           "exploration": "none" if args.greedy else "the run's",
+           "trained_physics": cfg.get("physics") or "default", "members": []}
+    for m, member in enumerate(cfg["members"]):
+        one = lambda t: jax.tree.map(lambda x: x[m], t)
+        ex = (None if args.greedy else
+              low.exploration(state.success[m], state.env_steps[m], state.hp.adaptive[m] > 0.5))
+        out = rollout(one(state.low), one(state.high), jax.random.PRNGKey(args.seed),
+                      jnp.ones(args.episodes, bool), ex, None, False)
+        r = {"seed": member["seed"], **classify(out, env, place, block)}
+        rec["members"].append(r)
+        print(f"{run.name} epoch {epoch}, seed {r['seed']}, physics {setting}"
+              f"{', greedy' if args.greedy else ''}: of {r['grasped']}/{args.episodes} grasped, "
+              f"placed {r['placed']}, dropped {r['dropped']} (fell below the fingers "
+              f"{r['dropped_fell_below']}); grasp tip above the block centre "
+              f"{r['grasp_tip_above_centre']}", flush=True)
+        print("  " + json.dumps(r), flush=True)
+    if args.out:
+        with open(args.out, "a") as f:
+            f.write(json.dumps(rec) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
