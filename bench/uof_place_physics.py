@@ -8,9 +8,9 @@ stacking task under the default physics and under ``--substeps`` / ``--solver`` 
 * **shake** — scripted until the moved block is 0.03 m up, then 20 uniform random moves, fingers
   closed: in how many episodes the block is still between the fingers (‖tip − block‖ < 0.015);
 * **lift** — the fingers put around the moved block with the tip ``dz`` above its centre
-  (0 … 0.015 m: the grasp subtask's 0.02 threshold admits them), closed 3 steps, then 4 steps
-  straight up at z action 0.5 or 1: in how many episodes the block is still held 0.03 m up
-  (the drops of ``bench/uof_place_rollouts.py``: high grasps, then fast lifts).
+  (0 … 0.025 m; the grasp subtask's 0.02 threshold admits up to 0.02), closed 3 steps, then 4
+  steps straight up at z action 0.5 or 1: in how many episodes the block is ≥ 0.03 m up and
+  still where it was grasped (within 0.015 m relative to the tip).
 
     python bench/uof_place_physics.py [--task uof_task1] [--settings default,6:2/4] [--envs 48]
 """
@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 from mjxa2 import cli  # noqa: E402
 
 GRIPS = (-1.0, -0.6)
-DZ = (0.0, 0.005, 0.01, 0.0125, 0.015)   # lift: the tip above the block centre at the grasp
+DZ = (0.0, 0.01, 0.015, 0.0175, 0.02, 0.025)   # lift: the tip above the block centre at the grasp
 
 
 def physics(setting: str):
@@ -112,8 +112,9 @@ def shake(env, n, key, grip, block, steps=20):
 
 def lift(env, n, key, block, settings, close=3, steps=4):
     """Per ``(grip, dz, speed)`` of ``settings``: episodes (of ``n``) whose block, grasped
-    ``dz`` above its centre and lifted at z action ``speed`` for ``steps`` steps, is still
-    between the fingers and ≥ 0.03 m up. One compiled program for all settings."""
+    ``dz`` above its centre and lifted at z action ``speed`` for ``steps`` steps, is ≥ 0.03 m
+    up and within 0.015 m of where it was grasped (relative to the tip). One compiled program
+    for all settings."""
     ga = env._gripper_qpos
     pos = lambda s: jax.vmap(lambda st: env.block_pos(st.pipeline_state)[block])(s)
 
@@ -127,14 +128,14 @@ def lift(env, n, key, block, settings, close=3, steps=4):
             qpos = d.qpos.at[ga:ga + 3].set(b + jnp.array([0.0, 0.0, 1.0]) * dz)
             return st.replace(pipeline_state=env.physics_reset(qpos, env._sys(st.info["half"])))
         s = jax.vmap(put)(s)
-        rest = pos(s)[:, 2]
+        tip = lambda s: jax.vmap(lambda st: env.tip_pos(st.pipeline_state))(s)
+        rest, grasp = pos(s)[:, 2], tip(s) - pos(s)
         a = jnp.zeros((n, env.action_size)).at[:, -1].set(grip)
         s = jax.lax.fori_loop(0, close, lambda i, s: jax.vmap(env.step)(s, a), s)
         up = a.at[:, 2].set(speed)
         s = jax.lax.fori_loop(0, steps, lambda i, s: jax.vmap(env.step)(s, up), s)
-        tip = jax.vmap(lambda st: env.tip_pos(st.pipeline_state))(s)
-        return jnp.sum((jnp.linalg.norm(tip - pos(s), axis=-1) < 0.015)
-                       & (pos(s)[:, 2] > rest + 0.03))
+        kept = jnp.linalg.norm(tip(s) - pos(s) - grasp, axis=-1) < 0.015   # where it was grasped
+        return jnp.sum(kept & (pos(s)[:, 2] > rest + 0.03))
     return [{"grip": g, "dz": dz, "speed": v, "held": int(run(g, dz, v))}
             for g, dz, v in settings]
 

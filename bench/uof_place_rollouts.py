@@ -7,10 +7,11 @@ the saved success rates; ``--greedy``: none), under the run's physics or, with `
 another one (does the policy place better under dynamics it was not trained on?). Per member,
 of the episodes whose grasp subtask was achieved:
 
-* **outcome** — placed; never lifted the moved block (1 cm); lifted and **dropped** it (off
-  the fingers, ‖tip − block‖ ≥ 0.015, and back on the table) — of those, how many with the
-  fingers commanded open at the step it left them, how many fell out below the fingers (tip
-  7.5 mm above it), how many were within 1 cm of another block; carried at the end; other;
+* **outcome** — placed; never lifted the moved block (1 cm); lifted and **dropped** it (tip −
+  block moved ≥ 0.015 from where grasp was achieved, and the block back on the table) — of
+  those, how many with the fingers commanded open at the step it left them, how many slid out
+  downwards (7.5 mm or more), how many were within 1 cm of another block; carried at the end;
+  other;
 * **why** — the tip's height above the block centre where grasp was achieved (median, dropped
   vs kept episodes; the grasp threshold 0.02 admits up to 2 cm), the z action at the step the
   block left the fingers, the finger action while carrying (−1 closed, 0 the block's width);
@@ -30,7 +31,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-HELD = 0.015                  # tip–block distance of a block between the fingers
+HELD = 0.015    # tip − block farther than this from where grasp was achieved: off the fingers
 ON_TABLE, LIFTED = 0.005, 0.01  # block z above its rest on the table: back down; lifted
 NEAR = 0.01                     # centre distance beyond touching: "at the other block"
 
@@ -43,11 +44,14 @@ def classify(out, env, place: int, block: int) -> dict:
     ag = np.asarray(out["ag_all"])[:, 1:]                   # m_L after each step
     goal = np.asarray(out["goal"])                          # the chosen option's g_L
     tip, pos = ag[..., :3], ag[..., 4 + 3 * block:7 + 3 * block]
-    held = np.linalg.norm(tip - pos, axis=-1) < HELD
-    rest = scene.TABLE_Z + env.block_half()[block, 2]
-    on_table, up = pos[..., 2] < rest + ON_TABLE, pos[..., 2] > rest + LIFTED
     in_place = option == place
     reached = in_place.any(1)
+    e_ = np.arange(option.shape[0])
+    start = np.where(reached, in_place.argmax(1), 0)         # the step after grasp was achieved
+    grasp = (tip - pos)[e_, np.maximum(start - 1, 0)]        # tip − block where it was achieved
+    held = np.linalg.norm(tip - pos - grasp[:, None], axis=-1) < HELD
+    rest = scene.TABLE_Z + env.block_half()[block, 2]
+    on_table, up = pos[..., 2] < rest + ON_TABLE, pos[..., 2] > rest + LIFTED
     done = in_place & achieved
     placed = done.any(1)
     first_done = np.where(placed, done.argmax(1), option.shape[1])
@@ -64,13 +68,11 @@ def classify(out, env, place: int, block: int) -> dict:
     carrying = before & was_up & held
     blocks = ag[..., 4:].reshape(*ag.shape[:2], -1, 3)
     gap = np.linalg.norm(np.delete(blocks, block, axis=2) - pos[..., None, :], axis=-1).min(-1)
-    e_ = np.arange(len(t_lost))
     near = gap[e_, np.maximum(t_lost - 1, 0)] < 2 * env.block_half()[block, 0] + NEAR
-    fell = (tip[e_, t_lost, 2] - pos[e_, t_lost, 2]) > HELD / 2   # the block below the fingers
-    start_ = np.where(reached, in_place.argmax(1), 0)
-    grasp_dz = tip[e_, start_, 2] - pos[e_, start_, 2]            # tip above the block centre
+    slid = tip[e_, t_lost, 2] - pos[e_, t_lost, 2] - grasp[:, 2]
+    fell = slid > HELD / 2                                    # it left them downwards
+    grasp_dz = grasp[:, 2]                                   # tip above the block centre
     dz_action = np.asarray(out["action"])[e_, t_lost, 2]
-    start = start_
     dist = np.where(in_place, np.linalg.norm(ag - goal, axis=-1), np.inf)
     best = dist.argmin(1)
     e = np.arange(option.shape[0])
