@@ -13,8 +13,9 @@ of the episodes whose grasp subtask was achieved:
   downwards (7.5 mm or more), how many were within 1 cm of another block; carried at the end;
   other;
 * **why** — the tip's height above the block centre where grasp was achieved (median, dropped
-  vs kept episodes; the grasp threshold 0.02 admits up to 2 cm), the z action at the step the
-  block left the fingers, the finger action while carrying (−1 closed, 0 the block's width);
+  vs kept episodes; the grasp threshold 0.02 admits up to 2 cm), the steps from then to the
+  one the block left the fingers (0: the first place step) and that step's z action, the finger
+  action while carrying (−1 closed, 0 the block's width);
 * **place** — median steps from grasp to place, and at the place step closest to g_place the
   median ‖m_L − g_place‖ (threshold 0.02) and its parts (tip, width, moved and other blocks).
 """
@@ -89,6 +90,7 @@ def classify(out, env, place: int, block: int) -> dict:
                 "dropped": med_of(grasp_dz[dropped]),
                 "kept": med_of(grasp_dz[reached & ~dropped])},
             "z_action_when_lost": med_of(dz_action[dropped]),
+            "steps_from_grasp_to_loss": med_of((t_lost - start)[dropped]),
             "carried": int(carried.sum()),
             "median_grip_carrying": (round(float(np.median(grip[carrying])), 3)
                                      if carrying.any() else None),
