@@ -47,9 +47,9 @@ def classify(out, env, place: int, block: int) -> dict:
     tip, pos = ag[..., :3], ag[..., 4 + 3 * block:7 + 3 * block]
     in_place = option == place
     reached = in_place.any(1)
-    e_ = np.arange(option.shape[0])
+    e = np.arange(option.shape[0])
     start = np.where(reached, in_place.argmax(1), 0)         # the step after grasp was achieved
-    grasp = (tip - pos)[e_, np.maximum(start - 1, 0)]        # tip − block where it was achieved
+    grasp = (tip - pos)[e, np.maximum(start - 1, 0)]        # tip − block where it was achieved
     held = np.linalg.norm(tip - pos - grasp[:, None], axis=-1) < HELD
     rest = scene.TABLE_Z + env.block_half()[block, 2]
     on_table, up = pos[..., 2] < rest + ON_TABLE, pos[..., 2] > rest + LIFTED
@@ -65,18 +65,17 @@ def classify(out, env, place: int, block: int) -> dict:
     lost = before & was_up & ~held                          # the step the block left the fingers
     t_lost = lost.argmax(1)
     grip = np.asarray(out["action"])[..., -1]
-    opened = grip[np.arange(len(t_lost)), t_lost] > 0
+    opened = grip[e, t_lost] > 0
     carrying = before & was_up & held
     blocks = ag[..., 4:].reshape(*ag.shape[:2], -1, 3)
     gap = np.linalg.norm(np.delete(blocks, block, axis=2) - pos[..., None, :], axis=-1).min(-1)
-    near = gap[e_, np.maximum(t_lost - 1, 0)] < 2 * env.block_half()[block, 0] + NEAR
-    slid = tip[e_, t_lost, 2] - pos[e_, t_lost, 2] - grasp[:, 2]
+    near = gap[e, np.maximum(t_lost - 1, 0)] < 2 * env.block_half()[block, 0] + NEAR
+    slid = tip[e, t_lost, 2] - pos[e, t_lost, 2] - grasp[:, 2]
     fell = slid > HELD / 2                                    # it left them downwards
     grasp_dz = grasp[:, 2]                                   # tip above the block centre
-    dz_action = np.asarray(out["action"])[e_, t_lost, 2]
+    dz_action = np.asarray(out["action"])[e, t_lost, 2]
     dist = np.where(in_place, np.linalg.norm(ag - goal, axis=-1), np.inf)
     best = dist.argmin(1)
-    e = np.arange(option.shape[0])
     diff = (ag - goal)[e, best]
     others = np.delete(diff[:, 4:].reshape(len(e), -1, 3), block, axis=1).reshape(len(e), -1)
     med_of = lambda x: round(float(np.median(x)), 4) if x.size else None
