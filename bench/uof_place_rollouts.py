@@ -119,13 +119,17 @@ def main(argv=None) -> int:
     from mjxa2 import cli, cli_uof, uof
     from uof_place_physics import physics
 
+    try:
+        other = None if args.physics is None else physics(args.physics)
+    except ValueError:
+        p.error(f"--physics takes default or SUBSTEPS:IT/LS (e.g. 6:2/4), got {args.physics!r}")
     run = Path(args.run)
     cfg, env, state, task, low, high, _ = ev.load_uof_run(run)
-    setting = args.physics or ("default" if not cfg.get("physics") else
-                               "{substeps}:{0}/{1}".format(*cfg["physics"]["solver"],
-                                                           substeps=cfg["physics"]["substeps"]))
+    trained = cfg.get("physics")
+    setting = args.physics or (f"{trained['substeps']}:{trained['solver'][0]}/"
+                               f"{trained['solver'][1]}" if trained else "default")
     if args.physics is not None:
-        env = cli.make_env({"task": cfg["task"], "physics": physics(args.physics)})
+        env = cli.make_env({"task": cfg["task"], "physics": other})
         task, low, high, _, _ = cli_uof.build(cfg, env)
     place = next(i for i, name in enumerate(env.subtask_names) if name.startswith("place"))
     block = int(env._block[place])
@@ -133,7 +137,7 @@ def main(argv=None) -> int:
     epoch = int(np.asarray(state.epoch)[0])
     rec = {"run": str(run), "epoch": epoch, "physics": setting, "episodes": args.episodes,
            "exploration": "none" if args.greedy else "the run's",
-           "trained_physics": cfg.get("physics") or "default", "members": []}
+           "trained_physics": trained or "default", "members": []}
     for m, member in enumerate(cfg["members"]):
         one = lambda t: jax.tree.map(lambda x: x[m], t)
         ex = (None if args.greedy else
