@@ -15,7 +15,8 @@ of the episodes whose grasp subtask was achieved:
 * **why** — the tip's height above the block centre where grasp was achieved (median, dropped
   vs kept episodes; the grasp threshold 0.02 admits up to 2 cm), the steps from then to the
   one the block left the fingers (0: the first place step) and that step's z action, the finger
-  action while carrying (−1 closed, 0 the block's width);
+  action while carrying (−1 closed, 0 the block's width), and the finger slack (width − block
+  width; ≈ 0 squeezing it) where grasp was achieved, one step before the loss and at it;
 * **place** — median steps from grasp to place, and at the place step closest to g_place the
   median ‖m_L − g_place‖ (threshold 0.02) and its parts (tip, width, moved and other blocks).
 """
@@ -74,6 +75,9 @@ def classify(out, env, place: int, block: int) -> dict:
     fell = slid > HELD / 2                                    # it left them downwards
     grasp_dz = grasp[:, 2]                                   # tip above the block centre
     dz_action = np.asarray(out["action"])[e, t_lost, 2]
+    # finger width (pad to pad) minus the block's width: ≈ 0 squeezing it, > 0 the fingers apart
+    slack = ag[..., 3] - 2 * env.block_half()[block, 1]
+    slack_grasp, slack_before = slack[e, np.maximum(start - 1, 0)], slack[e, np.maximum(t_lost - 1, 0)]
     dist = np.where(in_place, np.linalg.norm(ag - goal, axis=-1), np.inf)
     best = dist.argmin(1)
     diff = (ag - goal)[e, best]
@@ -89,10 +93,14 @@ def classify(out, env, place: int, block: int) -> dict:
                 "dropped": med_of(grasp_dz[dropped]),
                 "kept": med_of(grasp_dz[reached & ~dropped])},
             "z_action_when_lost": med_of(dz_action[dropped]),
+            "finger_slack": {                       # width − block width, median (m)
+                "at_grasp_dropped": med_of(slack_grasp[dropped]),
+                "at_grasp_kept": med_of(slack_grasp[reached & ~dropped]),
+                "before_loss": med_of(slack_before[dropped]),
+                "at_loss": med_of(slack[e, t_lost][dropped])},
             "steps_from_grasp_to_loss": med_of((t_lost - start)[dropped]),
             "carried": int(carried.sum()),
-            "median_grip_carrying": (round(float(np.median(grip[carrying])), 3)
-                                     if carrying.any() else None),
+            "median_grip_carrying": med_of(grip[carrying]),
             "lifted_other": int((lifted & ~dropped & ~carried).sum()),
             "median_steps_to_place": (int(np.median((first_done - start)[placed]))
                                       if placed.any() else None),

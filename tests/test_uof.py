@@ -296,6 +296,7 @@ def test_place_probe_tells_placed_dropped_and_never_lifted_episodes():
     tip_z[1, 3:] = 0.25                                       # the fingers stay up, empty
     tip_z[2] += 0.01                                          # a high grasp
     ag[..., 2], ag[..., 9] = tip_z, block_z                  # tip z, block 1 z
+    ag[1, 3:, 3] = 0.07                                       # the fingers open as it falls
     out = {"option": np.array([[0, 1, 1, 1, 2], [0, 1, 1, 1, 1], [0, 1, 1, 1, 1]]),
            "achieved": np.array([[1, 0, 0, 1, 0], [1, 0, 0, 0, 0], [1, 0, 0, 0, 0]], bool),
            "ag_all": ag, "goal": np.zeros((E, T, 10)),
@@ -306,3 +307,5 @@ def test_place_probe_tells_placed_dropped_and_never_lifted_episodes():
     assert r["dropped_fell_below"] == 1 and r["dropped_fingers_opening"] == 0
     assert r["carried"] == 0 and r["median_steps_to_place"] == 2
     assert r["grasp_tip_above_centre"] == {"dropped": 0.0, "kept": 0.005}
+    assert r["finger_slack"] == {"at_grasp_dropped": 0.0, "at_grasp_kept": 0.0,
+                                 "before_loss": 0.0, "at_loss": 0.02}
