@@ -10,9 +10,16 @@ stacking task under the default physics and under ``--substeps`` / ``--solver`` 
 * **lift** — the fingers put around the moved block with the tip ``dz`` above its centre
   (0 … 0.025 m; the grasp subtask's 0.02 threshold admits up to 0.02), closed 3 steps, then 4
   steps straight up at z action 0.5 or 1: in how many episodes the block is ≥ 0.03 m up and
-  still where it was grasped (within 0.015 m relative to the tip).
+  still where it was grasped (within 0.015 m relative to the tip); **lift_early** — the same
+  with the lift starting after 1 or 2 closing steps (as a trained option does: it lifts the step
+  after grasp is achieved, which needs the finger width only within the 0.02 threshold), and
+  the median finger slack (width − block width) where the lift starts; **lift_moving** — the
+  lift of 3 closing steps at z action 1 with a sideways x and / or y action of 0.5 or 1 (the
+  trained option lifts while it moves to the target; the fingers close along y); **lift_weak**
+  — straight and diagonal lifts with weak finger actions −0.3 … 0 (a trained option relaxes its
+  fingers towards the goal width, the block's own: action 0, no squeeze).
 
-    python bench/uof_place_physics.py [--task uof_task1] [--settings default,6:2/4] [--envs 48]
+    python bench/uof_place_physics.py [--task uof_task1] [--settings default,6:2/4,kp1000] [--envs 48]
 """
 
 from __future__ import annotations
@@ -32,14 +39,39 @@ from mjxa2 import cli  # noqa: E402
 
 GRIPS = (-1.0, -0.6)
 DZ = (0.0, 0.01, 0.015, 0.0175, 0.02, 0.025)   # lift: the tip above the block centre at the grasp
+MOVES = ((0.5, 0, 1), (1, 0, 1), (0, 0.5, 1), (0, 1, 1), (1, 1, 1))   # lift_moving: x, y, z actions
+WEAK = (-0.3, -0.2, -0.1, 0.0)   # lift_weak: finger actions; 0 targets the block's own width
 
 
 def physics(setting: str):
-    """``default`` or ``SUBSTEPS:IT/LS`` → the run config's ``physics``."""
+    """``default``, ``SUBSTEPS:IT/LS``, ``kpKP`` or ``SUBSTEPS:IT/LS+kpKP`` → the run config's
+    ``physics`` (ValueError on anything else)."""
     if setting == "default":
         return None
-    substeps, solver = setting.split(":")
-    return {"substeps": int(substeps), "solver": [int(v) for v in solver.split("/")]}
+    out = {"substeps": None, "solver": None}
+    for part in setting.split("+"):
+        if part.startswith("kp"):
+            out["finger_kp"] = float(part[2:])
+            if not out["finger_kp"] > 0:
+                raise ValueError(f"finger kp must be > 0, got {part!r}")
+        else:
+            substeps, solver = part.split(":")
+            it, ls = solver.split("/")
+            out.update(substeps=int(substeps), solver=[int(it), int(ls)])
+    return out
+
+
+def setting_of(physics: dict | None) -> str:
+    """The inverse of :func:`physics`: a run config's ``physics`` as a setting string."""
+    if not physics:
+        return "default"
+    parts = []
+    if physics.get("substeps") is not None or physics.get("solver") is not None:
+        it, ls = physics.get("solver") or (4, 8)
+        parts.append(f"{physics.get('substeps') or 10}:{it}/{ls}")
+    if physics.get("finger_kp") is not None:
+        parts.append(f"kp{physics['finger_kp']:g}")
+    return "+".join(parts)
 
 
 def margin(env, n, key):
@@ -110,16 +142,17 @@ def shake(env, n, key, grip, block, steps=20):
     return {"grip": grip, "lifted": int(up.sum()), "held_after": int((up & kept).sum())}
 
 
-def lift(env, n, key, block, settings, close=3, steps=4):
-    """Per ``(grip, dz, speed)`` of ``settings``: episodes (of ``n``) whose block, grasped
-    ``dz`` above its centre and lifted at z action ``speed`` for ``steps`` steps, is ≥ 0.03 m
-    up and within 0.015 m of where it was grasped (relative to the tip). One compiled program
-    for all settings."""
+def lift(env, n, key, block, settings, steps=4):
+    """Per ``(grip, dz, move, close)`` of ``settings``: episodes (of ``n``) whose block,
+    grasped ``dz`` above its centre by ``close`` closing steps and lifted by ``steps`` steps of
+    the action ``move`` = (x, y, z) (x and y towards the workspace centre), is ≥ 0.03 m up and within 0.015 m of where it was grasped (relative to
+    the tip), and the median finger slack (width − block width) where the lift starts. One
+    compiled program for all settings."""
     ga = env._gripper_qpos
     pos = lambda s: jax.vmap(lambda st: env.block_pos(st.pipeline_state)[block])(s)
 
     @jax.jit
-    def run(grip, dz, speed):
+    def run(grip, dz, move, close):
         s = jax.vmap(env.reset)(jax.random.split(key, n))
 
         def put(st):
@@ -132,18 +165,23 @@ def lift(env, n, key, block, settings, close=3, steps=4):
         rest, grasp = pos(s)[:, 2], tip(s) - pos(s)
         a = jnp.zeros((n, env.action_size)).at[:, -1].set(grip)
         s = jax.lax.fori_loop(0, close, lambda i, s: jax.vmap(env.step)(s, a), s)
-        up = a.at[:, 2].set(speed)
+        width = jax.vmap(lambda st: env.finger_width(st.pipeline_state)[0])(s)
+        slack = jnp.median(width - 2.0 * jax.vmap(lambda st: st.info["half"][block, 1])(s))
+        towards = jnp.sign((env._lo + env._hi)[:2] / 2 - pos(s)[:, :2])    # (n, 2)
+        up = a.at[:, :3].set(jnp.concatenate([towards * move[:2], jnp.full((n, 1), move[2])], 1))
         s = jax.lax.fori_loop(0, steps, lambda i, s: jax.vmap(env.step)(s, up), s)
         kept = jnp.linalg.norm(tip(s) - pos(s) - grasp, axis=-1) < 0.015   # where it was grasped
-        return jnp.sum(kept & (pos(s)[:, 2] > rest + 0.03))
-    return [{"grip": g, "dz": dz, "speed": v, "held": int(run(g, dz, v))}
-            for g, dz, v in settings]
+        return jnp.sum(kept & (pos(s)[:, 2] > rest + 0.03)), slack
+    out = [(g, dz, v, c, run(g, dz, jnp.array(v, float), c)) for g, dz, v, c in settings]
+    return [{"grip": g, "dz": dz, "move": list(v), "close": c, "held": int(h),
+             "slack_at_lift": round(float(sl), 4)} for g, dz, v, c, (h, sl) in out]
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--task", default="uof_task1")
-    p.add_argument("--settings", default="default,6:2/4", help="default or SUBSTEPS:IT/LS, ...")
+    p.add_argument("--settings", default="default,6:2/4",
+                   help="comma-separated: default, SUBSTEPS:IT/LS, kpKP, SUBSTEPS:IT/LS+kpKP")
     p.add_argument("--envs", type=int, default=48)
     p.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
     a = p.parse_args(argv)
@@ -157,11 +195,23 @@ def main(argv=None) -> int:
                "margin": margin(env, a.envs, key),
                "hold": [hold(env, a.envs, key, g, place) for g in GRIPS],
                "shake": [shake(env, a.envs, key, g, block) for g in GRIPS],
-               "lift": lift(env, a.envs, key, block, [(g, dz, v) for g in GRIPS
-                                                       for dz in DZ for v in (0.5, 1.0)])}
+               "lift": lift(env, a.envs, key, block, [(g, dz, (0, 0, v), 3) for g in GRIPS
+                                                       for dz in DZ for v in (0.5, 1.0)]),
+               "lift_early": lift(env, a.envs, key, block, [(g, dz, (0, 0, 1), c)
+                                                             for g in GRIPS
+                                                             for dz in (0.0, 0.01)
+                                                             for c in (1, 2)]),
+               "lift_moving": lift(env, a.envs, key, block, [(g, 0.0, m, 3) for g in GRIPS
+                                                              for m in MOVES]),
+               "lift_weak": lift(env, a.envs, key, block, [(g, 0.0, m, c) for g in WEAK
+                                                            for m, c in (((0, 0, 1), 3),
+                                                                         ((1, 1, 1), 3),
+                                                                         ((1, 1, 1), 1))])}
         print(json.dumps(rec), flush=True)
         recs.append(rec)
-    path = Path(a.out) / f"uof_place_physics_{a.task}_cpu.json"
+    tag = "" if a.settings == "default,6:2/4" else "_" + a.settings.replace(":", "-").replace(
+        "/", "-").replace(",", "_").replace("+", "_")
+    path = Path(a.out) / f"uof_place_physics_{a.task}{tag}_cpu.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(recs, indent=1) + "\n")
     print(f"wrote {path}")

@@ -1,5 +1,5 @@
 """How a UOF run's option does on *place* in its own training episodes:
-``python bench/uof_place_rollouts.py RUN [--physics default|SUBSTEPS:IT/LS] [--greedy]``.
+``python bench/uof_place_rollouts.py RUN [--physics default|6:2/4|kp1000] [--greedy]``.
 
 From the run's checkpoint, each member's demonstrated training rollout (every episode follows
 the chain grasp → place → end, end goal only) with the run's low-level exploration (AE from
@@ -12,11 +12,14 @@ of the episodes whose grasp subtask was achieved:
   those, how many with the fingers commanded open at the step it left them, how many slid out
   downwards (7.5 mm or more), how many were within 1 cm of another block; carried at the end;
   other;
-* **why** — the tip's height above the block centre where grasp was achieved (median, dropped
-  vs kept episodes; the grasp threshold 0.02 admits up to 2 cm), the steps from then to the
-  one the block left the fingers (0: the first place step) and that step's z action, the finger
-  action while carrying (−1 closed, 0 the block's width), and the finger slack (width − block
-  width; ≈ 0 squeezing it) where grasp was achieved, one step before the loss and at it;
+* **why** — the tip's height above the block centre where grasp was achieved and its |x|, |y|
+  off the centre (medians, dropped vs kept episodes; the grasp threshold 0.02 admits up to 2 cm;
+  the fingers close along y, so |x| is how far along the block's faces they hold it), the steps
+  from then to the one the block left the fingers (0: the first place step), that step's z and
+  sideways ‖(x, y)‖ actions (and the sideways one while carrying), the finger action while
+  carrying and, in dropped episodes, one step before the loss and at it (−1 closed, 0 the
+  block's width), and the finger slack (width − block width; ≈ 0
+  squeezing it) where grasp was achieved, one step before the loss and at it;
 * **place** — median steps from grasp to place, and at the place step closest to g_place the
   median ‖m_L − g_place‖ (threshold 0.02) and its parts (tip, width, moved and other blocks).
 """
@@ -75,6 +78,7 @@ def classify(out, env, place: int, block: int) -> dict:
     fell = slid > HELD / 2                                    # it left them downwards
     grasp_dz = grasp[:, 2]                                   # tip above the block centre
     dz_action = np.asarray(out["action"])[e, t_lost, 2]
+    xy_action = np.linalg.norm(np.asarray(out["action"])[..., :2], axis=-1)   # sideways speed
     # finger width (pad to pad) minus the block's width: ≈ 0 squeezing it, > 0 the fingers apart
     slack = ag[..., 3] - 2 * env.block_half()[block, 1]
     slack_grasp, slack_before = slack[e, np.maximum(start - 1, 0)], slack[e, np.maximum(t_lost - 1, 0)]
@@ -92,7 +96,12 @@ def classify(out, env, place: int, block: int) -> dict:
             "grasp_tip_above_centre": {
                 "dropped": med_of(grasp_dz[dropped]),
                 "kept": med_of(grasp_dz[reached & ~dropped])},
+            "grasp_tip_off_centre_xy": {            # |x|, |y| of tip − block at the grasp
+                "dropped": [med_of(np.abs(grasp[dropped, i])) for i in (0, 1)],
+                "kept": [med_of(np.abs(grasp[reached & ~dropped, i])) for i in (0, 1)]},
             "z_action_when_lost": med_of(dz_action[dropped]),
+            "xy_action": {"when_lost": med_of(xy_action[e, t_lost][dropped]),   # ‖(a_x, a_y)‖
+                          "carrying": med_of(xy_action[carrying])},
             "finger_slack": {                       # width − block width, median (m)
                 "at_grasp_dropped": med_of(slack_grasp[dropped]),
                 "at_grasp_kept": med_of(slack_grasp[reached & ~dropped]),
@@ -101,6 +110,8 @@ def classify(out, env, place: int, block: int) -> dict:
             "steps_from_grasp_to_loss": med_of((t_lost - start)[dropped]),
             "carried": int(carried.sum()),
             "median_grip_carrying": med_of(grip[carrying]),
+            "grip_dropped": {"before_loss": med_of(grip[e, np.maximum(t_lost - 1, 0)][dropped]),
+                             "at_loss": med_of(grip[e, t_lost][dropped])},
             "lifted_other": int((lifted & ~dropped & ~carried).sum()),
             "median_steps_to_place": (int(np.median((first_done - start)[placed]))
                                       if placed.any() else None),
@@ -115,7 +126,8 @@ def classify(out, env, place: int, block: int) -> dict:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("run")
-    p.add_argument("--physics", default=None, help="default | SUBSTEPS:IT/LS (default: the run's)")
+    p.add_argument("--physics", default=None,
+                   help="default | SUBSTEPS:IT/LS | kpKP | SUBSTEPS:IT/LS+kpKP (default: the run's)")
     p.add_argument("--episodes", type=int, default=256)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--greedy", action="store_true", help="no exploration noise")
@@ -125,17 +137,17 @@ def main(argv=None) -> int:
     import jax
     import jax.numpy as jnp
     from mjxa2 import cli, cli_uof, uof
-    from uof_place_physics import physics
+    from uof_place_physics import physics, setting_of
 
     try:
         other = None if args.physics is None else physics(args.physics)
     except ValueError:
-        p.error(f"--physics takes default or SUBSTEPS:IT/LS (e.g. 6:2/4), got {args.physics!r}")
+        p.error(f"--physics takes default, SUBSTEPS:IT/LS, kpKP or both joined by + (e.g. 6:2/4, "
+                f"kp1000, 6:2/4+kp1000), got {args.physics!r}")
     run = Path(args.run)
     cfg, env, state, task, low, high, _ = ev.load_uof_run(run)
     trained = cfg.get("physics")
-    setting = args.physics or (f"{trained['substeps']}:{trained['solver'][0]}/"
-                               f"{trained['solver'][1]}" if trained else "default")
+    setting = args.physics or setting_of(trained)
     if args.physics is not None:
         env = cli.make_env({"task": cfg["task"], "physics": other})
         task, low, high, _, _ = cli_uof.build(cfg, env)

@@ -9,7 +9,7 @@ gripper tip and a finger width.
 * **Gripper**: a free body welded to a mocap body (Fetch-style). Each control step the mocap
   target is the current tip position plus ``a[:3] · max_move`` clipped to the workspace, reached
   by linear interpolation over the substeps (no impulse on a held block). Two slide fingers
-  under position control (kp 300): the target pad distance from the centre is
+  under position control (kp 300, ``finger_kp``): the target pad distance from the centre is
   ``(a[3] + 1) / 2 · 0.035``, so the finger width (pad to pad) lies in [0, 0.07] and reads
   0.03 when a block is held. The gripper's origin is the grasp centre ("tip").
 * **Geoms chosen for MJX speed**: the table is a plane (plane–box is the cheapest box
@@ -74,6 +74,8 @@ class SceneConfig:
     """kg per block"""
     unroll: bool = False
     """unroll the substep loop (fewer device-side loop iterations, a larger program)"""
+    finger_kp: float = 300.0
+    """finger position-actuator gain (N/m): the squeeze of a block is kp × (block face − target)"""
     finger_max: float = FINGER_MAX
     """pad distance from the centre when fully open (m); the finger width lies in
     [0, 2 · finger_max]. The UOF stacking tasks use 0.05 (thesis 5.3.2: width in [0, 0.1])"""
@@ -94,16 +96,20 @@ def parse_solver(text: str) -> tuple[int, int]:
 
 
 def with_physics(cfg: SceneConfig, substeps: int | None = None,
-                 solver: tuple[int, int] | None = None) -> SceneConfig:
+                 solver: tuple[int, int] | None = None,
+                 finger_kp: float | None = None) -> SceneConfig:
     """``cfg`` with ``substeps`` physics steps per control step (the control period kept, so the
     timestep becomes period / substeps) and / or ``solver`` = (iterations, ls_iterations).
     At 0.04 s: 6 substeps (0.00667 s) solve the scripted tasks as 10 do, 5 (0.008 s) go unstable
-    (``bench/solver_settings.py``)."""
+    (``bench/solver_settings.py``). ``finger_kp``: the fingers' actuator gain (at 0.004 s, 1000
+    is stable with the 0.02 kg fingers, 3000 is not: ``bench/uof_place_physics.py``)."""
     if substeps is not None:
         period = cfg.timestep * cfg.substeps
         cfg = dataclasses.replace(cfg, substeps=substeps, timestep=period / substeps)
     if solver is not None:
         cfg = dataclasses.replace(cfg, iterations=solver[0], ls_iterations=solver[1])
+    if finger_kp is not None:
+        cfg = dataclasses.replace(cfg, finger_kp=float(finger_kp))
     return cfg
 
 
@@ -158,8 +164,8 @@ def scene_xml(objects: str, cfg: SceneConfig, extra: str = "") -> str:
   </worldbody>
   <equality><weld body1="mocap" body2="gripper" solref="0.01 1"/></equality>
   <actuator>
-    <position name="finger_l" joint="finger_l" kp="300" ctrlrange="0 {cfg.finger_max}"/>
-    <position name="finger_r" joint="finger_r" kp="300" ctrlrange="0 {cfg.finger_max}"/>
+    <position name="finger_l" joint="finger_l" kp="{cfg.finger_kp}" ctrlrange="0 {cfg.finger_max}"/>
+    <position name="finger_r" joint="finger_r" kp="{cfg.finger_kp}" ctrlrange="0 {cfg.finger_max}"/>
   </actuator>
   {extra}
 </mujoco>"""

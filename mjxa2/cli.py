@@ -22,34 +22,44 @@ def fail(prog: str, message: str):
 
 
 def add_physics_options(p: argparse.ArgumentParser) -> None:
-    """``--substeps`` and ``--solver``: cheaper physics for the gripper tasks."""
+    """``--substeps`` and ``--solver``: cheaper physics for the gripper tasks; ``--finger-kp``:
+    stiffer fingers."""
     p.add_argument("--substeps", type=int, default=None,
                    help="gripper tasks: physics steps per 0.04 s control step (default 10)")
     p.add_argument("--solver", default=None, metavar="IT/LS",
                    help="gripper tasks: solver / line-search iterations (default 4/8)")
+    p.add_argument("--finger-kp", type=float, default=None, metavar="KP",
+                   help="gripper tasks: finger position-actuator gain, N/m (default 300)")
 
 
 def physics_options(args, task: str, prog: str) -> dict | None:
-    """The run config's ``physics`` (``{"substeps", "solver"}``) from ``--substeps`` /
-    ``--solver``, or None; bad values exit with code 2 before anything is compiled."""
-    if args.substeps is None and args.solver is None:
+    """The run config's ``physics`` (``{"substeps", "solver"[, "finger_kp"]}``) from
+    ``--substeps`` / ``--solver`` / ``--finger-kp``, or None; bad values exit with code 2
+    before anything is compiled."""
+    kp = getattr(args, "finger_kp", None)
+    if args.substeps is None and args.solver is None and kp is None:
         return None
     import envs_mjx
     from envs_mjx import scene
     if not hasattr(envs_mjx.default_config(task), "scene"):
         gripper = [n for n in envs_mjx.names() if hasattr(envs_mjx.default_config(n), "scene")]
-        fail(prog, f"--substeps / --solver apply to the gripper tasks; valid: {', '.join(gripper)}")
+        fail(prog, f"--substeps / --solver / --finger-kp apply to the gripper tasks; valid: "
+                   f"{', '.join(gripper)}")
     if args.substeps is not None and args.substeps < 1:
         fail(prog, f"--substeps must be >= 1, got {args.substeps}")
+    if kp is not None and not kp > 0:
+        fail(prog, f"--finger-kp must be > 0 (N/m), got {kp}")
     try:
         solver = None if args.solver is None else scene.parse_solver(args.solver)
     except ValueError as e:
         fail(prog, str(e))
-    return {"substeps": args.substeps, "solver": solver}
+    physics = {"substeps": args.substeps, "solver": solver}
+    return physics if kp is None else {**physics, "finger_kp": kp}
 
 
 def make_env(config: dict):
-    """The run's task, with its ``physics`` overrides (``--substeps``, ``--solver``) if any."""
+    """The run's task, with its ``physics`` overrides (``--substeps``, ``--solver``,
+    ``--finger-kp``) if any."""
     import envs_mjx
 
     physics = config.get("physics")
@@ -57,7 +67,8 @@ def make_env(config: dict):
         return envs_mjx.make(config["task"])
     from envs_mjx import scene
     cfg = scene.with_physics(envs_mjx.default_config(config["task"]).scene, physics["substeps"],
-                             physics["solver"] and tuple(physics["solver"]))
+                             physics["solver"] and tuple(physics["solver"]),
+                             physics.get("finger_kp"))
     return envs_mjx.make(config["task"], scene=cfg)
 
 

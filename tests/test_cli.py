@@ -85,6 +85,7 @@ def test_bad_input(capsys, argv, match):
     (["hac", "--trivial-segments"], "hac has no option segments"),
     (["hac", "--grid", "sample=1,0"], "hac has no option segments"),
     (["uof", "--substeps", "0"], "--substeps must be >= 1"),
+    (["uof", "--finger-kp", "0"], "--finger-kp must be > 0"),
     (["hac", "--solver", "2"], "--solver takes IT/LS"),
 ])
 def test_uof_bad_input(capsys, argv, match):
@@ -101,6 +102,11 @@ def test_uof_physics_options_reach_the_env():
     assert (sc.substeps, sc.iterations, sc.ls_iterations) == (6, 2, 4)
     assert abs(sc.timestep * sc.substeps - 0.04) < 1e-12 and sc.finger_max == 0.05  # the task's own
     assert "physics" not in cli_uof.validate(cli_uof.build_parser().parse_args([]))
+    config = cli_uof.validate(cli_uof.build_parser().parse_args(["--finger-kp", "1000"]))
+    assert config["physics"] == {"substeps": None, "solver": None, "finger_kp": 1000.0}
+    env = cli.make_env(config)
+    assert (env.scene.finger_kp, env.scene.substeps) == (1000.0, 10)
+    assert np.allclose(env.mj_model.actuator_gainprm[:2, 0], 1000.0)   # both fingers' kp
 
 
 def test_uof_goal_and_row_rules_are_member_parameters():

@@ -297,15 +297,20 @@ def test_place_probe_tells_placed_dropped_and_never_lifted_episodes():
     tip_z[2] += 0.01                                          # a high grasp
     ag[..., 2], ag[..., 9] = tip_z, block_z                  # tip z, block 1 z
     ag[1, 3:, 3] = 0.07                                       # the fingers open as it falls
+    ag[0, :, 0] = 0.01                                        # placed, held 1 cm off centre in x
     out = {"option": np.array([[0, 1, 1, 1, 2], [0, 1, 1, 1, 1], [0, 1, 1, 1, 1]]),
            "achieved": np.array([[1, 0, 0, 1, 0], [1, 0, 0, 0, 0], [1, 0, 0, 0, 0]], bool),
            "ag_all": ag, "goal": np.zeros((E, T, 10)),
            "action": np.zeros((E, T, 4)) - np.array([0, 0, 0, 1.0])}
+    out["action"][1, 2, 0] = 0.8                              # moving sideways as it falls
     env = SimpleNamespace(block_half=lambda: np.full((2, 3), 0.025))
     r = classify(out, env, place=1, block=1)
     assert (r["grasped"], r["placed"], r["dropped"], r["never_lifted"]) == (3, 1, 1, 1)
     assert r["dropped_fell_below"] == 1 and r["dropped_fingers_opening"] == 0
     assert r["carried"] == 0 and r["median_steps_to_place"] == 2
     assert r["grasp_tip_above_centre"] == {"dropped": 0.0, "kept": 0.005}
+    assert r["grip_dropped"] == {"before_loss": -1.0, "at_loss": -1.0}
+    assert r["xy_action"] == {"when_lost": 0.8, "carrying": 0.0}
+    assert r["grasp_tip_off_centre_xy"] == {"dropped": [0.0, 0.0], "kept": [0.005, 0.0]}
     assert r["finger_slack"] == {"at_grasp_dropped": 0.0, "at_grasp_kept": 0.0,
                                  "before_loss": 0.0, "at_loss": 0.02}
