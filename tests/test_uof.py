@@ -314,3 +314,20 @@ def test_place_probe_tells_placed_dropped_and_never_lifted_episodes():
     assert r["grasp_tip_off_centre_xy"] == {"dropped": [0.0, 0.0], "kept": [0.005, 0.0]}
     assert r["finger_slack"] == {"at_grasp_dropped": 0.0, "at_grasp_kept": 0.0,
                                  "before_loss": 0.0, "at_loss": 0.02}
+
+
+def test_place_probe_physics_settings_round_trip_and_reject_bad_ones():
+    """bench/uof_place_physics.py's setting strings ↔ a run config's ``physics``."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    from uof_place_physics import physics, setting_of
+
+    assert physics("default") is None and setting_of(None) == "default"
+    assert physics("6:2/4+kp1000") == {"substeps": 6, "solver": [2, 4], "finger_kp": 1000.0}
+    for s in ("6:2/4", "kp1000", "6:2/4+kp1000"):
+        assert setting_of(physics(s)) == s
+    assert setting_of({"substeps": 6, "solver": None}) == "6:4/8"   # the default solver
+    for bad in ("x", "6:2", "kp0", "kp-3", "6:2/4+kpq"):
+        with pytest.raises(ValueError):
+            physics(bad)
