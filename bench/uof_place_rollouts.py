@@ -19,7 +19,8 @@ of the episodes whose grasp subtask was achieved:
   sideways ‖(x, y)‖ actions (and the sideways one while carrying), the finger action while
   carrying and, in dropped episodes, one step before the loss and at it (−1 closed, 0 the
   block's width), and the finger slack (width − block width; ≈ 0
-  squeezing it) where grasp was achieved, one step before the loss and at it;
+  squeezing it) where grasp was achieved, one step before the loss and at it, and the moved
+  block's tilt (degrees off flat) where grasp was achieved and one step before the loss;
 * **place** — median steps from grasp to place, and at the place step closest to g_place the
   median ‖m_L − g_place‖ (threshold 0.02) and its parts (tip, width, moved and other blocks).
 """
@@ -41,8 +42,17 @@ ON_TABLE, LIFTED = 0.005, 0.01  # block z above its rest on the table: back down
 NEAR = 0.01                     # centre distance beyond touching: "at the other block"
 
 
+def tilt_deg(quat):
+    """Degrees between the world z axis and the nearest of a box's axes (0: flat on a face)."""
+    w, x, y, z = np.moveaxis(np.asarray(quat), -1, 0)
+    row = np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)])
+    return np.degrees(np.arccos(np.clip(np.abs(row).max(0), 0.0, 1.0)))
+
+
 def classify(out, env, place: int, block: int) -> dict:
-    """Per-episode place outcome of one member's rollout ``out`` (arrays, (E, T, ...))."""
+    """Per-episode place outcome of one member's rollout ``out`` (arrays, (E, T, ...)); with
+    ``obs_all`` (the stacking observation: gripper 8, then 16 per block with its quaternion at
+    6:10) also the moved block's tilt."""
     from envs_mjx import scene
 
     option, achieved = np.asarray(out["option"]), np.asarray(out["achieved"])
@@ -82,6 +92,10 @@ def classify(out, env, place: int, block: int) -> dict:
     # finger width (pad to pad) minus the block's width: ≈ 0 squeezing it, > 0 the fingers apart
     slack = ag[..., 3] - 2 * env.block_half()[block, 1]
     slack_grasp, slack_before = slack[e, np.maximum(start - 1, 0)], slack[e, np.maximum(t_lost - 1, 0)]
+    tilt = None
+    if "obs_all" in out:
+        q0 = 8 + 16 * block + 6
+        tilt = tilt_deg(np.asarray(out["obs_all"])[:, 1:, q0:q0 + 4])   # after each step
     dist = np.where(in_place, np.linalg.norm(ag - goal, axis=-1), np.inf)
     best = dist.argmin(1)
     diff = (ag - goal)[e, best]
@@ -96,6 +110,11 @@ def classify(out, env, place: int, block: int) -> dict:
             "grasp_tip_above_centre": {
                 "dropped": med_of(grasp_dz[dropped]),
                 "kept": med_of(grasp_dz[reached & ~dropped])},
+            "block_tilt_deg": None if tilt is None else {
+                "at_grasp_dropped": med_of(tilt[e, np.maximum(start - 1, 0)][dropped]),
+                "at_grasp_kept": med_of(tilt[e, np.maximum(start - 1, 0)][reached & ~dropped]),
+                "before_loss": med_of(tilt[e, np.maximum(t_lost - 1, 0)][dropped]),
+                "carrying_kept": med_of(tilt[carrying & ~dropped[:, None]])},
             "grasp_tip_off_centre_xy": {            # |x|, |y| of tip − block at the grasp
                 "dropped": [med_of(np.abs(grasp[dropped, i])) for i in (0, 1)],
                 "kept": [med_of(np.abs(grasp[reached & ~dropped, i])) for i in (0, 1)]},

@@ -303,6 +303,11 @@ def test_place_probe_tells_placed_dropped_and_never_lifted_episodes():
            "ag_all": ag, "goal": np.zeros((E, T, 10)),
            "action": np.zeros((E, T, 4)) - np.array([0, 0, 0, 1.0])}
     out["action"][1, 2, 0] = 0.8                              # moving sideways as it falls
+    obs = np.zeros((E, T + 1, 8 + 16 * 2))
+    obs[..., 8 + 16 + 6] = 1.0                                # block 1 upright (w = 1) ...
+    c, s30 = np.cos(np.radians(15)), np.sin(np.radians(15))
+    obs[1, 2, 8 + 16 + 6:8 + 16 + 8] = c, s30                 # ... tilted 30° about x before the fall
+    out["obs_all"] = obs
     env = SimpleNamespace(block_half=lambda: np.full((2, 3), 0.025))
     r = classify(out, env, place=1, block=1)
     assert (r["grasped"], r["placed"], r["dropped"], r["never_lifted"]) == (3, 1, 1, 1)
@@ -310,6 +315,11 @@ def test_place_probe_tells_placed_dropped_and_never_lifted_episodes():
     assert r["carried"] == 0 and r["median_steps_to_place"] == 2
     assert r["grasp_tip_above_centre"] == {"dropped": 0.0, "kept": 0.005}
     assert r["grip_dropped"] == {"before_loss": -1.0, "at_loss": -1.0}
+    assert r["block_tilt_deg"] == {"at_grasp_dropped": 0.0, "at_grasp_kept": 0.0,
+                                   "before_loss": 30.0, "carrying_kept": 0.0}
+    from uof_place_rollouts import tilt_deg
+    turned = [np.cos(np.radians(45)), 0, 0, np.sin(np.radians(45))]    # 90° about z: still flat
+    assert abs(tilt_deg(turned)) < 1e-6
     assert r["xy_action"] == {"when_lost": 0.8, "carrying": 0.0}
     assert r["grasp_tip_off_centre_xy"] == {"dropped": [0.0, 0.0], "kept": [0.005, 0.0]}
     assert r["finger_slack"] == {"at_grasp_dropped": 0.0, "at_grasp_kept": 0.0,
