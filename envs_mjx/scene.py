@@ -102,7 +102,8 @@ def with_physics(cfg: SceneConfig, substeps: int | None = None,
     timestep becomes period / substeps) and / or ``solver`` = (iterations, ls_iterations).
     At 0.04 s: 6 substeps (0.00667 s) solve the scripted tasks as 10 do, 5 (0.008 s) go unstable
     (``bench/solver_settings.py``). ``finger_kp``: the fingers' actuator gain (at 0.004 s, 1000
-    is stable with the 0.02 kg fingers, 3000 is not: ``bench/uof_place_physics.py``)."""
+    is stable with the 0.02 kg fingers, 3000 is not; at 0.00667 s, 1000 is not either:
+    ``bench/uof_place_physics.py``)."""
     if substeps is not None:
         period = cfg.timestep * cfg.substeps
         cfg = dataclasses.replace(cfg, substeps=substeps, timestep=period / substeps)
