@@ -18,9 +18,9 @@ of the episodes whose grasp subtask was achieved:
   from then to the one the block left the fingers (0: the first place step), that step's z and
   sideways ‖(x, y)‖ actions (and the sideways one while carrying), the finger action while
   carrying and, in dropped episodes, one step before the loss and at it (−1 closed, 0 the
-  block's width), and the finger slack (width − block width; ≈ 0
-  squeezing it) where grasp was achieved, one step before the loss and at it, and the moved
-  block's tilt (degrees off flat) where grasp was achieved and one step before the loss;
+  block's width), the finger slack (width − block width; ≈ 0 squeezing it) where grasp was
+  achieved, one step before the loss and at it, and the moved block's tilt (degrees off flat)
+  where grasp was achieved and one step before the loss;
 * **place** — median steps from grasp to place, and at the place step closest to g_place the
   median ‖m_L − g_place‖ (threshold 0.02) and its parts (tip, width, moved and other blocks).
 """

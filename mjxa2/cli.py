@@ -36,7 +36,7 @@ def physics_options(args, task: str, prog: str) -> dict | None:
     """The run config's ``physics`` (``{"substeps", "solver"[, "finger_kp"]}``) from
     ``--substeps`` / ``--solver`` / ``--finger-kp``, or None; bad values exit with code 2
     before anything is compiled."""
-    kp = getattr(args, "finger_kp", None)
+    kp = args.finger_kp
     if args.substeps is None and args.solver is None and kp is None:
         return None
     import envs_mjx
