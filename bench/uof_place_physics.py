@@ -35,6 +35,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
+from envs_mjx import scene  # noqa: E402
 from mjxa2 import cli  # noqa: E402
 
 GRIPS = (-1.0, -0.6)
@@ -56,8 +57,7 @@ def physics(setting: str):
                 raise ValueError(f"finger kp must be > 0, got {part!r}")
         else:
             substeps, solver = part.split(":")
-            it, ls = solver.split("/")
-            out.update(substeps=int(substeps), solver=[int(it), int(ls)])
+            out.update(substeps=int(substeps), solver=list(scene.parse_solver(solver)))
     return out
 
 

@@ -63,7 +63,8 @@ def classify(out, env, place: int, block: int) -> dict:
     reached = in_place.any(1)
     e = np.arange(option.shape[0])
     start = np.where(reached, in_place.argmax(1), 0)         # the step after grasp was achieved
-    grasp = (tip - pos)[e, np.maximum(start - 1, 0)]        # tip − block where it was achieved
+    t_grasp = np.maximum(start - 1, 0)                       # the step grasp was achieved
+    grasp = (tip - pos)[e, t_grasp]                          # tip − block there
     held = np.linalg.norm(tip - pos - grasp[:, None], axis=-1) < HELD
     rest = scene.TABLE_Z + env.block_half()[block, 2]
     on_table, up = pos[..., 2] < rest + ON_TABLE, pos[..., 2] > rest + LIFTED
@@ -78,20 +79,22 @@ def classify(out, env, place: int, block: int) -> dict:
     carried = lifted & ~dropped & held[:, -1] & up[:, -1]
     lost = before & was_up & ~held                          # the step the block left the fingers
     t_lost = lost.argmax(1)
-    grip = np.asarray(out["action"])[..., -1]
+    t_before = np.maximum(t_lost - 1, 0)                     # the step before
+    action = np.asarray(out["action"])
+    grip = action[..., -1]
     opened = grip[e, t_lost] > 0
     carrying = before & was_up & held
     blocks = ag[..., 4:].reshape(*ag.shape[:2], -1, 3)
     gap = np.linalg.norm(np.delete(blocks, block, axis=2) - pos[..., None, :], axis=-1).min(-1)
-    near = gap[e, np.maximum(t_lost - 1, 0)] < 2 * env.block_half()[block, 0] + NEAR
+    near = gap[e, t_before] < 2 * env.block_half()[block, 0] + NEAR
     slid = tip[e, t_lost, 2] - pos[e, t_lost, 2] - grasp[:, 2]
     fell = slid > HELD / 2                                    # it left them downwards
     grasp_dz = grasp[:, 2]                                   # tip above the block centre
-    dz_action = np.asarray(out["action"])[e, t_lost, 2]
-    xy_action = np.linalg.norm(np.asarray(out["action"])[..., :2], axis=-1)   # sideways speed
+    dz_action = action[e, t_lost, 2]
+    xy_action = np.linalg.norm(action[..., :2], axis=-1)     # sideways speed
     # finger width (pad to pad) minus the block's width: ≈ 0 squeezing it, > 0 the fingers apart
     slack = ag[..., 3] - 2 * env.block_half()[block, 1]
-    slack_grasp, slack_before = slack[e, np.maximum(start - 1, 0)], slack[e, np.maximum(t_lost - 1, 0)]
+    kept = reached & ~dropped
     tilt = None
     if "obs_all" in out:
         q0 = 8 + 16 * block + 6
@@ -109,27 +112,27 @@ def classify(out, env, place: int, block: int) -> dict:
             "dropped_fell_below": int((dropped & fell).sum()),
             "grasp_tip_above_centre": {
                 "dropped": med_of(grasp_dz[dropped]),
-                "kept": med_of(grasp_dz[reached & ~dropped])},
+                "kept": med_of(grasp_dz[kept])},
             "block_tilt_deg": None if tilt is None else {
-                "at_grasp_dropped": med_of(tilt[e, np.maximum(start - 1, 0)][dropped]),
-                "at_grasp_kept": med_of(tilt[e, np.maximum(start - 1, 0)][reached & ~dropped]),
-                "before_loss": med_of(tilt[e, np.maximum(t_lost - 1, 0)][dropped]),
+                "at_grasp_dropped": med_of(tilt[e, t_grasp][dropped]),
+                "at_grasp_kept": med_of(tilt[e, t_grasp][kept]),
+                "before_loss": med_of(tilt[e, t_before][dropped]),
                 "carrying_kept": med_of(tilt[carrying & ~dropped[:, None]])},
             "grasp_tip_off_centre_xy": {            # |x|, |y| of tip − block at the grasp
                 "dropped": [med_of(np.abs(grasp[dropped, i])) for i in (0, 1)],
-                "kept": [med_of(np.abs(grasp[reached & ~dropped, i])) for i in (0, 1)]},
+                "kept": [med_of(np.abs(grasp[kept, i])) for i in (0, 1)]},
             "z_action_when_lost": med_of(dz_action[dropped]),
             "xy_action": {"when_lost": med_of(xy_action[e, t_lost][dropped]),   # ‖(a_x, a_y)‖
                           "carrying": med_of(xy_action[carrying])},
             "finger_slack": {                       # width − block width, median (m)
-                "at_grasp_dropped": med_of(slack_grasp[dropped]),
-                "at_grasp_kept": med_of(slack_grasp[reached & ~dropped]),
-                "before_loss": med_of(slack_before[dropped]),
+                "at_grasp_dropped": med_of(slack[e, t_grasp][dropped]),
+                "at_grasp_kept": med_of(slack[e, t_grasp][kept]),
+                "before_loss": med_of(slack[e, t_before][dropped]),
                 "at_loss": med_of(slack[e, t_lost][dropped])},
             "steps_from_grasp_to_loss": med_of((t_lost - start)[dropped]),
             "carried": int(carried.sum()),
             "median_grip_carrying": med_of(grip[carrying]),
-            "grip_dropped": {"before_loss": med_of(grip[e, np.maximum(t_lost - 1, 0)][dropped]),
+            "grip_dropped": {"before_loss": med_of(grip[e, t_before][dropped]),
                              "at_loss": med_of(grip[e, t_lost][dropped])},
             "lifted_other": int((lifted & ~dropped & ~carried).sum()),
             "median_steps_to_place": (int(np.median((first_done - start)[placed]))
