@@ -185,9 +185,14 @@ def main(argv=None) -> int:
     p.add_argument("--envs", type=int, default=48)
     p.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
     a = p.parse_args(argv)
+    try:
+        settings = {setting: physics(setting) for setting in a.settings.split(",")}
+    except ValueError:
+        p.error(f"--settings takes default, SUBSTEPS:IT/LS, kpKP or SUBSTEPS:IT/LS+kpKP, "
+                f"comma-separated (e.g. default,6:2/4,kp1000), got {a.settings!r}")
     recs = []
-    for setting in a.settings.split(","):
-        env = cli.make_env({"task": a.task, "physics": physics(setting)})
+    for setting, phys in settings.items():
+        env = cli.make_env({"task": a.task, "physics": phys})
         place = next(i for i, name in enumerate(env.subtask_names) if name.startswith("place"))
         block = int(env._block[place])
         key = jax.random.PRNGKey(0)

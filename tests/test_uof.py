@@ -331,7 +331,7 @@ def test_place_probe_physics_settings_round_trip_and_reject_bad_ones():
     import sys
     from pathlib import Path
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-    from uof_place_physics import physics, setting_of
+    from uof_place_physics import main, physics, setting_of
 
     assert physics("default") is None and setting_of(None) == "default"
     assert physics("6:2/4+kp1000") == {"substeps": 6, "solver": [2, 4], "finger_kp": 1000.0}
@@ -341,3 +341,6 @@ def test_place_probe_physics_settings_round_trip_and_reject_bad_ones():
     for bad in ("x", "6:2", "kp0", "kp-3", "6:2/4+kpq"):
         with pytest.raises(ValueError):
             physics(bad)
+    with pytest.raises(SystemExit) as e:                      # before anything compiles
+        main(["--settings", "default,6:2"])
+    assert e.value.code == 2
