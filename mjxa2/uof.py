@@ -150,7 +150,8 @@ class UOFParams:
       uniformly among the subtasks of its outcome's chain (thesis 5.3.2 lists a g_H+ per
       subtask, "the high-level policy may be asked to achieve" any; Algorithm 2: "Sample a
       high-level goal"), its demonstration ending at that subtask; 0: always the outcome's
-      end subtask (this project before session 17). Tests always ask for the end subtask; the
+      end subtask (this project before session 17). The test ``success`` asks for the end
+      subtask, ``success_all_goals`` for each subtask's in turn (:func:`make_evaluate`); the
       separated baseline (no goal input) and tasks without per-subtask goals always train on it.
     * ``trivial_rows`` (1/0): an option segment chosen where its goal already holds gets a
       low-level replay row (this project before session 18); 0: no row, as Algorithm 2 runs no
@@ -202,13 +203,15 @@ def high_policy(high, separated: bool):
 
 
 def make_rollout(task: OptionTask, low, high, steps: int, separated: bool = False):
-    """``rollout(low_state, high_state, key, demo[E], low_explore, high_eps, sample_goals)``:
-    E episodes of ``steps`` steps with both levels (Algorithm 2's inner loops). A new subtask
-    is chosen at step 0 and whenever the current one's low-level goal is achieved: by the
-    demonstration (the next subtask of the chain) where ``demo``, else ε-greedy by the
+    """``rollout(low_state, high_state, key, demo[E], low_explore, high_eps, sample_goals,
+    goal_at)``: E episodes of ``steps`` steps with both levels (Algorithm 2's inner loops). A
+    new subtask is chosen at step 0 and whenever the current one's low-level goal is achieved:
+    by the demonstration (the next subtask of the chain) where ``demo``, else ε-greedy by the
     high-level Q (``high_eps=None``: greedy). ``low_explore``: per-subtask exploration pytree
     or None. ``sample_goals`` (bool, traced or not): each episode's high-level goal is that of a
-    uniformly drawn subtask of its chain (the chain cut there; else the end subtask's)."""
+    uniformly drawn subtask of its chain (the chain cut there; else the end subtask's).
+    ``goal_at`` (E,) int or None: the chain position whose subtask's goal each episode asks
+    for (the chain cut there; −1: the end subtask's), as the tests of every goal."""
     env, I = task.env, task.num_options
     reset, step = jax.vmap(env.reset), jax.vmap(env.step)
     option_goals, chain, high_goal = (jax.vmap(f) for f in (task.option_goals, task.chain,
@@ -218,18 +221,22 @@ def make_rollout(task: OptionTask, low, high, steps: int, separated: bool = Fals
     outcome_of = jax.vmap(task.outcome)
 
     def rollout(low_state, high_state, key, demo, low_explore=None, high_eps=None,
-                sample_goals=False):
+                sample_goals=False, goal_at=None):
         E = demo.shape[0]
         k_reset, k_steps = jax.random.split(key)
         s0 = reset(jax.random.split(k_reset, E))
         chains, g_h, outcome = chain(s0), high_goal(s0), outcome_of(s0)
         K, rows = chains.shape[1], jnp.arange(E)
-        if sample_goals is not False:   # the drawn subtask ends the chain (demos stop there)
-            drawn = jax.random.randint(jax.random.fold_in(key, 1), (E,), 0, K)
-            last = jnp.where(sample_goals, drawn, K - 1)
+        if sample_goals is not False or goal_at is not None:   # that subtask ends the chain
+            if goal_at is None:                                # (demos stop there)
+                drawn = jax.random.randint(jax.random.fold_in(key, 1), (E,), 0, K)
+                cut = jnp.broadcast_to(sample_goals, (E,))
+            else:
+                drawn, cut = goal_at, goal_at >= 0
+            last = jnp.where(cut, drawn, K - 1)
             chains = jnp.where(jnp.arange(K) <= last[:, None], chains, chains[rows, last][:, None])
-            g_h = jnp.where(sample_goals, jax.vmap(task.subtask_high_goal)(s0, chains[rows, last]),
-                            g_h)
+            g_h = jnp.where(cut[:, None],
+                            jax.vmap(task.subtask_high_goal)(s0, chains[rows, last]), g_h)
 
         def body(carry, xs):
             state, option, ptr, choose, done_h = carry
@@ -337,20 +344,38 @@ def make_evaluate(task: OptionTask, low, high, cfg: UOFConfig):
     2 × ``test_episodes`` episodes of ``test_steps`` steps, the first half on the chains;
     ``first_choice`` (I,): the share of the greedy tests whose first option is each subtask (a
     wrong first option that is never achieved ends the episode's choices). On another task of
-    the same shapes it is the zero-shot test of thesis 5.5.4 (RBS 1/2)."""
+    the same shapes it is the zero-shot test of thesis 5.5.4 (RBS 1/2).
+
+    Where the task has a goal per subtask and the high level takes goals, the same rollout
+    also runs the authors' code's high-level test (``test_optor``: every subtask's g_H+ as the
+    desired goal in turn, success if achieved at any step, averaged over the goals):
+    ⌈``test_episodes`` / K⌉ greedy episodes per position k of the K-subtask chain (the authors
+    run ``test_episodes`` per goal), giving ``success_by_goal`` (K,) and its mean
+    ``success_all_goals``. ``success`` asks for the end subtask only, the stricter test."""
     n, I = cfg.test_episodes, task.num_options
     test_rollout = make_rollout(task, low, high, cfg.test_steps, cfg.separated)
+    every_goal = task.subtask_high_goal is not None and not cfg.separated
+    K = (jax.eval_shape(lambda k: task.chain(task.env.reset(k)), jax.random.PRNGKey(0)).shape[0]
+         if every_goal else 0)                                  # the chain's length
+    m = -(-n // K) if K else 0                                  # test episodes per goal
 
     def evaluate(low_state, high_state, key):
-        out = test_rollout(low_state, high_state, key, jnp.arange(2 * n) < n)
-        chain_out, high_out = (jax.tree.map(lambda x: x[half], out)
-                               for half in (slice(0, n), slice(n, 2 * n)))
+        goal_at = jnp.concatenate([jnp.full(2 * n, -1), jnp.arange(K * m) % max(K, 1)])
+        out = test_rollout(low_state, high_state, key, jnp.arange(2 * n + K * m) < n,
+                           goal_at=goal_at if K else None)
+        chain_out, high_out, goals_out = (jax.tree.map(lambda x: x[part], out) for part in (
+            slice(0, n), slice(n, 2 * n), slice(2 * n, None)))
         ok1, ok2 = ~jnp.any(chain_out["fault"], 1), ~jnp.any(high_out["fault"], 1)
-        return {"subtask_success": option_success(chain_out, I),
-                "low_success": jnp.mean(chain_out["high_success"] & ok1),
-                "success": jnp.mean(high_out["high_success"] & ok2),
-                "actions_per_subtask": actions_per_subtask(high_out, ok2),
-                "first_choice": jnp.mean(jax.nn.one_hot(high_out["option"][:, 0], I), 0)}
+        metrics = {"subtask_success": option_success(chain_out, I),
+                   "low_success": jnp.mean(chain_out["high_success"] & ok1),
+                   "success": jnp.mean(high_out["high_success"] & ok2),
+                   "actions_per_subtask": actions_per_subtask(high_out, ok2),
+                   "first_choice": jnp.mean(jax.nn.one_hot(high_out["option"][:, 0], I), 0)}
+        if K:
+            hit = goals_out["high_success"] & ~jnp.any(goals_out["fault"], 1)
+            by_goal = jnp.mean(hit.reshape(m, K), 0)
+            metrics.update(success_by_goal=by_goal, success_all_goals=jnp.mean(by_goal))
+        return metrics
 
     return evaluate
 

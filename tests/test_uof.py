@@ -177,6 +177,28 @@ def test_sampled_high_level_goals_cut_the_demonstrated_chain():
     assert (g == [0.0, 1.0]).all()
 
 
+def test_every_goal_test_asks_each_subtask_goal_in_turn():
+    """The authors' high-level test (``test_optor``): each subtask's g_H+ as the desired goal,
+    success if it holds at any step. A scripted low level walks to its goal; a high level
+    that always picks A succeeds on "at A" only, one that always picks B on "at B" only."""
+    env, task, _, _ = _setup(None)
+    task = task._replace(subtask_high_goal=lambda s, i: jax.nn.one_hot(i, task.num_options))
+    walk = lambda ls, obs, g, k, ex: jnp.clip((g - obs[:, :2]) / 0.12, -1, 1)
+    cfg = uof.UOFConfig(test_episodes=8, test_steps=20)
+    for always, want in ((0, [1.0, 0.0]), (1, [0.0, 1.0])):
+        high = type("Fixed", (), {"act": staticmethod(
+            lambda hs, obs, g, k, eps, o=always: jnp.full(obs.shape[0], o, jnp.int32))})
+        m = jax.jit(uof.make_evaluate(task, type("Walk", (), {"act": staticmethod(walk)}),
+                                      high, cfg))(None, None, jax.random.PRNGKey(0))
+        np.testing.assert_allclose(m["success_by_goal"], want)
+        assert float(m["success_all_goals"]) == 0.5 and float(m["success"]) == want[1]
+    assert float(m["low_success"]) > 0.5         # the demonstrated chain A → B
+    # a task without per-subtask goals has only the end-goal test
+    plain = uof.make_evaluate(_setup(None)[1], type("Walk", (), {"act": staticmethod(walk)}),
+                              high, cfg)(None, None, jax.random.PRNGKey(0))
+    assert "success_all_goals" not in plain and float(plain["success"]) == 1.0
+
+
 def test_parallel_training_learns_both_levels_on_the_toy_task(tmp_path):
     env, task, low, high = _setup(None)
     cfg = uof.UOFConfig(cycles=10, episodes=8, low_updates=20, high_updates=20,
