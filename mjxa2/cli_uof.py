@@ -300,7 +300,8 @@ def main(argv=None, experiment: str = "uof") -> int:
             line = (f"epoch {epoch + 1:4d}  high-level success {np.mean(m['success']):.3f}  "
                     f"low-level (demo chain) {np.mean(m['low_success']):.3f}")
             if "success_all_goals" in m:
-                line += f"  every goal {np.mean(m['success_all_goals']):.3f}"
+                line += (f"  every goal {np.mean(m['success_all_goals']):.3f} "
+                         f"(demo {np.mean(m['low_success_all_goals']):.3f})")
             if "subtask_success" in m:
                 line += f"  subtasks {' '.join(f'{x:.2f}' for x in np.mean(m['subtask_success'], 0))}"
             if "first_choice" in m:

@@ -347,11 +347,13 @@ def make_evaluate(task: OptionTask, low, high, cfg: UOFConfig):
     the same shapes it is the zero-shot test of thesis 5.5.4 (RBS 1/2).
 
     Where the task has a goal per subtask and the high level takes goals, the same rollout
-    also runs the authors' code's high-level test (``test_optor``: every subtask's g_H+ as the
-    desired goal in turn, success if achieved at any step, averaged over the goals):
-    ⌈``test_episodes`` / K⌉ greedy episodes per position k of the K-subtask chain (the authors
-    run ``test_episodes`` per goal), giving ``success_by_goal`` (K,) and its mean
-    ``success_all_goals``. ``success`` asks for the end subtask only, the stricter test."""
+    also runs the authors' code's tests of both levels (``test_optor`` / ``test_actor``: every
+    subtask's g_H+ as the desired goal in turn, success if achieved at any step, averaged over
+    the goals): ⌈``test_episodes`` / K⌉ episodes per position k of the K-subtask chain (the
+    authors run ``test_episodes`` per goal), greedy for ``success_by_goal`` (K,) and its mean
+    ``success_all_goals``, on the chain cut at k for ``low_success_by_goal`` and
+    ``low_success_all_goals``. ``success`` / ``low_success`` ask for the end subtask only, the
+    stricter tests."""
     n, I = cfg.test_episodes, task.num_options
     test_rollout = make_rollout(task, low, high, cfg.test_steps, cfg.separated)
     every_goal = task.subtask_high_goal is not None and not cfg.separated
@@ -360,11 +362,17 @@ def make_evaluate(task: OptionTask, low, high, cfg: UOFConfig):
     m = -(-n // K) if K else 0                                  # test episodes per goal
 
     def evaluate(low_state, high_state, key):
-        goal_at = jnp.concatenate([jnp.full(2 * n, -1), jnp.arange(K * m) % max(K, 1)])
-        out = test_rollout(low_state, high_state, key, jnp.arange(2 * n + K * m) < n,
-                           goal_at=goal_at if K else None)
-        chain_out, high_out, goals_out = (jax.tree.map(lambda x: x[part], out) for part in (
-            slice(0, n), slice(n, 2 * n), slice(2 * n, None)))
+        # episodes: n on the chain, n greedy (both for the end goal), then K·m greedy and K·m
+        # on the chain for the goal at chain position e mod K
+        at = jnp.arange(K * m) % max(K, 1)
+        goal_at = jnp.concatenate([jnp.full(2 * n, -1), at, at])
+        demo = jnp.concatenate([jnp.arange(2 * n) < n, jnp.zeros(K * m, bool),
+                                jnp.ones(K * m, bool)])
+        out = test_rollout(low_state, high_state, key, demo, goal_at=goal_at if K else None)
+        chain_out, high_out, goals_out, low_goals_out = (
+            jax.tree.map(lambda x: x[part], out) for part in (
+                slice(0, n), slice(n, 2 * n), slice(2 * n, 2 * n + K * m),
+                slice(2 * n + K * m, None)))
         ok1, ok2 = ~jnp.any(chain_out["fault"], 1), ~jnp.any(high_out["fault"], 1)
         metrics = {"subtask_success": option_success(chain_out, I),
                    "low_success": jnp.mean(chain_out["high_success"] & ok1),
@@ -372,9 +380,11 @@ def make_evaluate(task: OptionTask, low, high, cfg: UOFConfig):
                    "actions_per_subtask": actions_per_subtask(high_out, ok2),
                    "first_choice": jnp.mean(jax.nn.one_hot(high_out["option"][:, 0], I), 0)}
         if K:
-            hit = goals_out["high_success"] & ~jnp.any(goals_out["fault"], 1)
-            by_goal = jnp.mean(hit.reshape(m, K), 0)
-            metrics.update(success_by_goal=by_goal, success_all_goals=jnp.mean(by_goal))
+            by_goal = lambda o: jnp.mean((o["high_success"] & ~jnp.any(o["fault"], 1))
+                                         .reshape(m, K), 0)
+            high_k, low_k = by_goal(goals_out), by_goal(low_goals_out)
+            metrics.update(success_by_goal=high_k, success_all_goals=jnp.mean(high_k),
+                           low_success_by_goal=low_k, low_success_all_goals=jnp.mean(low_k))
         return metrics
 
     return evaluate

@@ -193,6 +193,9 @@ def test_every_goal_test_asks_each_subtask_goal_in_turn():
         np.testing.assert_allclose(m["success_by_goal"], want)
         assert float(m["success_all_goals"]) == 0.5 and float(m["success"]) == want[1]
     assert float(m["low_success"]) > 0.5         # the demonstrated chain A → B
+    # the authors' low-level test: the demonstrated chain towards each goal
+    assert (np.asarray(m["low_success_by_goal"]) > 0.5).all()
+    np.testing.assert_allclose(m["low_success_all_goals"], np.mean(m["low_success_by_goal"]))
     # a task without per-subtask goals has only the end-goal test
     plain = uof.make_evaluate(_setup(None)[1], type("Walk", (), {"act": staticmethod(walk)}),
                               high, cfg)(None, None, jax.random.PRNGKey(0))
