@@ -56,6 +56,8 @@ def test_update_reduces_td_loss_on_a_fixed_batch():
 
 
 def test_epsilon_decays_per_episode():
+    """Thesis 5.4.1 / the authors' ExpDecayGreedy: ε = 0.02 + 0.98·exp(−k / 30000)."""
     agent = giol.make_giol(3, 2, 3)
-    eps = agent.epsilon(jnp.array([0.0, 15000.0, 30000.0, 1e6]))
-    np.testing.assert_allclose(eps, [1.0, 0.51, 0.02, 0.02], rtol=1e-6)
+    eps = agent.epsilon(jnp.array([0.0, 30000.0, 60000.0, 1e6]))
+    np.testing.assert_allclose(eps, [1.0, 0.02 + 0.98 / np.e, 0.02 + 0.98 / np.e ** 2, 0.02],
+                               rtol=1e-5)

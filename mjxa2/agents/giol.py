@@ -46,9 +46,9 @@ class GIOLConfig:
     epsilon_start: float = 1.0
     """ε of the first episode"""
     epsilon_end: float = 0.02
-    """ε after ``epsilon_episodes`` episodes"""
+    """ε that the decay tends to"""
     epsilon_episodes: float = 30000.0
-    """episodes of the linear ε decay"""
+    """β_ε, in episodes, of the exponential decay (thesis 5.4.1; the authors' ``ExpDecayGreedy``)"""
 
 
 class HighTransition(NamedTuple):
@@ -141,8 +141,9 @@ def make_giol(obs_size: int, goal_size: int, num_options: int,
                 {"loss": loss, "q": q_mean})
 
     def epsilon(episodes: jax.Array) -> jax.Array:
-        """Episode-wise linear ε decay."""
-        frac = jnp.clip(episodes / config.epsilon_episodes, 0.0, 1.0)
-        return config.epsilon_start + frac * (config.epsilon_end - config.epsilon_start)
+        """Episode-wise exponential decay, ε = ε_end + (ε_start − ε_end)·exp(−k / β_ε) after k
+        episodes (thesis 5.4.1). Before session 24 it was linear to ε_end over β_ε episodes."""
+        decay = jnp.exp(-jnp.asarray(episodes, jnp.float32) / config.epsilon_episodes)
+        return config.epsilon_end + (config.epsilon_start - config.epsilon_end) * decay
 
     return Agent(config, init, act, update, common.observe, epsilon, td_loss, q_values)
