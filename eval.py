@@ -244,12 +244,15 @@ def test_on(args) -> int:
         print(f"{run}: trained on {cfg['task']} for {epoch} epoch(s), tested on {target} "
               f"without further training ({n} + {n} greedy test episodes per member, seed "
               f"{args.test_seed})")
-        print(f"{'member':<32}{'success':>9}{'own task':>10}{'demo chain':>12}  subtasks")
+        every = "success_all_goals" in m        # the authors' test: each subtask's goal in turn
+        print(f"{'member':<32}{'success':>9}{'own task':>10}{'demo chain':>12}"
+              + (f"{'every goal':>12}" if every else "") + "  subtasks")
         for i, mem in enumerate(members):
             name = " ".join(f"{k}={v}" for k, v in mem.items())
             print(f"{name:<32}{m['success'][i]:9.3f}"
                   + (f"{own[i]:10.3f}" if own else f"{'':>10}")
-                  + f"{m['low_success'][i]:12.3f}  "
+                  + f"{m['low_success'][i]:12.3f}"
+                  + (f"{m['success_all_goals'][i]:12.3f}" if every else "") + "  "
                   + " ".join(f"{x:.2f}" for x in m["subtask_success"][i]))
         sr = np.array(m["success"])
         print(f"{'mean ± std':<32}{sr.mean():9.3f} ± {sr.std():.3f}")

@@ -335,7 +335,12 @@ def test_uof_run_stops_at_its_time_limit_and_resumes(tmp_path, capsys):
     assert len(res["success"]) == len(res["low_success"]) == 2 == len(res["members"])
     assert all(0 <= x <= 1 and abs(3 * x - round(3 * x)) < 1e-5 for x in res["success"])  # 3 episodes
     assert np.asarray(res["subtask_success"]).shape == (2, 3)
+    # the authors' every-goal test: 3 goals of 1 episode each (⌈3 / 3⌉), in the table too
+    assert np.asarray(res["success_by_goal"]).shape == (2, 3) and "every goal" in out
+    np.testing.assert_allclose(res["success_all_goals"], np.mean(res["success_by_goal"], 1),
+                               atol=1e-6)
     assert res["own_task_success"] == rows[-1]["success"]
+    assert "success_all_goals" in rows[-1] and "low_success_all_goals" in rows[-1]
     for argv, match in (([str(run), "--test-on", "2"], "valid: 1, rbs1"),
                         ([str(run), "--test-on", "9"], "valid: 1, 2, 3, 4, pyramid"),
                         ([str(run), "--test-episodes", "3"], "need --test-on TASK"),

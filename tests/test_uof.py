@@ -184,12 +184,12 @@ def test_every_goal_test_asks_each_subtask_goal_in_turn():
     env, task, _, _ = _setup(None)
     task = task._replace(subtask_high_goal=lambda s, i: jax.nn.one_hot(i, task.num_options))
     walk = lambda ls, obs, g, k, ex: jnp.clip((g - obs[:, :2]) / 0.12, -1, 1)
+    walker = type("Walk", (), {"act": staticmethod(walk)})
     cfg = uof.UOFConfig(test_episodes=8, test_steps=20)
     for always, want in ((0, [1.0, 0.0]), (1, [0.0, 1.0])):
         high = type("Fixed", (), {"act": staticmethod(
             lambda hs, obs, g, k, eps, o=always: jnp.full(obs.shape[0], o, jnp.int32))})
-        m = jax.jit(uof.make_evaluate(task, type("Walk", (), {"act": staticmethod(walk)}),
-                                      high, cfg))(None, None, jax.random.PRNGKey(0))
+        m = jax.jit(uof.make_evaluate(task, walker, high, cfg))(None, None, jax.random.PRNGKey(0))
         np.testing.assert_allclose(m["success_by_goal"], want)
         assert float(m["success_all_goals"]) == 0.5 and float(m["success"]) == want[1]
     assert float(m["low_success"]) > 0.5         # the demonstrated chain A → B
@@ -197,8 +197,8 @@ def test_every_goal_test_asks_each_subtask_goal_in_turn():
     assert (np.asarray(m["low_success_by_goal"]) > 0.5).all()
     np.testing.assert_allclose(m["low_success_all_goals"], np.mean(m["low_success_by_goal"]))
     # a task without per-subtask goals has only the end-goal test
-    plain = uof.make_evaluate(_setup(None)[1], type("Walk", (), {"act": staticmethod(walk)}),
-                              high, cfg)(None, None, jax.random.PRNGKey(0))
+    plain = uof.make_evaluate(_setup(None)[1], walker, high, cfg)(None, None,
+                                                                   jax.random.PRNGKey(0))
     assert "success_all_goals" not in plain and float(plain["success"]) == 1.0
 
 
