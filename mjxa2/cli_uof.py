@@ -10,8 +10,11 @@ level on the frozen option (``--epochs`` ≤ ``--pretrain-epochs`` runs the pre-
 ``--resume`` with more epochs carries on); ``parallel`` trains both from scratch. Each training
 episode's high-level goal is that of a subtask drawn among its outcome's chain (thesis Algorithm
 2; ``--final-goal-only`` or ``sample=0``: the end subtask's, as before session 17); tests ask
-for the end subtask. An option chosen where its goal already holds gets no low-level replay row
-(Algorithm 2; ``--trivial-segments`` or ``trivial=1``: it gets one, as before session 18).
+for the end subtask and, as the authors' code, for every subtask's goal in turn. An option
+chosen where its goal already holds runs one step, which gets a low-level replay row (the
+authors' code; ``--no-trivial-segments`` or ``trivial=0``: none, Algorithm 2's "while", the
+default of sessions 18–23); low-level mini-batches are uniform over the stored transitions (the
+authors' flat memory; ``--sample-by rows``: over option segments, as before session 24).
 Writes ``config.json``, ``metrics.jsonl`` and a checkpoint into ``--out``; ``--resume``
 continues. Bad input exits with code 2 and one line, before any compilation.
 
@@ -63,13 +66,17 @@ def build_parser(experiment: str = "uof"):
     p.add_argument("--final-goal-only", action="store_true",
                    help="UOF: train the high level on each outcome's end goal only (the default "
                         "draws each episode's goal among its chain's subtasks, thesis Algorithm 2)")
-    p.add_argument("--trivial-segments", action="store_true",
-                   help="UOF: give an option chosen where its goal already holds a low-level "
-                        "replay row (the default gives none, Algorithm 2)")
+    p.add_argument("--no-trivial-segments", action="store_true",
+                   help="UOF: give an option chosen where its goal already holds no low-level "
+                        "replay row (Algorithm 2's \"while\"; the default gives its one step a "
+                        "row, as the authors' code)")
+    p.add_argument("--sample-by", default="transitions",
+                   help="UOF: low-level mini-batches uniform over transitions (the authors' "
+                        "flat memory) | rows (over option segments, this project before session 24)")
     p.add_argument("--tau-s", type=float, default=0.3, help="success-rate Polyak rate τ_S ∈ (0, 1]")
     p.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
                    help="sweep demo (η), ae (1/0), sample (1/0: --final-goal-only) or trivial "
-                        "(1/0: --trivial-segments) in one program")
+                        "(1/0: --no-trivial-segments) in one program")
     p.add_argument("--also", action="append", default=[], metavar='"NAME=V1,V2 [NAME=...]"',
                    help="more grid points in the same program, a Cartesian block of its own "
                         "(repeatable), e.g. --grid demo=0,0.25,0.5,0.75,1 --also ae=0")
@@ -119,6 +126,8 @@ def validate(args, experiment: str = "uof") -> dict:
     task = task_name(args.task)
     if task is None:
         fail(f"unknown task {args.task!r}; valid: {VALID_TASKS}")
+    if args.sample_by not in ("transitions", "rows"):
+        fail(f"unknown --sample-by {args.sample_by!r}; valid: transitions, rows")
     if args.mode not in uof.MODES:
         fail(f"unknown mode {args.mode!r}; valid: {', '.join(uof.MODES)}")
     if args.high not in ("universal", "separated"):
@@ -153,16 +162,16 @@ def validate(args, experiment: str = "uof") -> dict:
         if args.horizon < 1:
             fail(f"--horizon must be >= 1, got {args.horizon}")
         if (any("sample" in b or "trivial" in b for b in (grid, *also)) or args.final_goal_only
-                or args.trivial_segments):
+                or args.no_trivial_segments or args.sample_by != "transitions"):
             fail("hac has no option segments or sampled high-level goals; drop "
-                 "sample / trivial, --final-goal-only, --trivial-segments")
+                 "sample / trivial, --final-goal-only, --no-trivial-segments, --sample-by")
     epochs = args.epochs or THESIS_EPOCHS.get(task, 301)
     physics = cli.physics_options(args, task, f"train.py {experiment}")
     from mjxa2 import sweep
     base = {"demo": args.demo, "ae": 0.0 if args.no_ae else 1.0}
     if experiment == "uof":
         base.update(sample=0.0 if args.final_goal_only else 1.0,
-                    trivial=1.0 if args.trivial_segments else 0.0)
+                    trivial=0.0 if args.no_trivial_segments else 1.0)
     members = [dict(m, **{k: bool(m[k]) for k in SWITCHES if k in m})
                for m in sweep.members(list(range(args.seed_start, args.seed_start + args.seeds)),
                                          grid, base, also)]
@@ -176,7 +185,8 @@ def validate(args, experiment: str = "uof") -> dict:
                     "low_updates": args.updates, "high_updates": args.updates,
                     "batch_size": 128, "buffer_capacity": int(args.buffer), "her_k": 4,
                     "test_episodes": args.test_episodes,
-                    "separated": args.high == "separated"},
+                    "separated": args.high == "separated",
+                    **({"sample_by": args.sample_by} if experiment == "uof" else {})},
             "checkpoint_every": args.checkpoint_every,
             **({"physics": physics} if physics else {})}
 
@@ -220,6 +230,7 @@ def build(config: dict, env):
                           task.num_options,
                           giol.GIOLConfig(value_clip=(-float(env.episode_length), 0.0)))
     run = {k: v for k, v in config["run"].items() if k != "sample_goals"}   # now per member
+    run.setdefault("sample_by", "rows")          # configs before session 24 sampled rows
     cfg = uof.UOFConfig(**run, test_steps=env.config.test_episode_length)
     return task, low, high, cfg, uof.vmapped
 

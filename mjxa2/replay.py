@@ -7,7 +7,9 @@ episode, conditioned on ``goal``". A plain episode has one row ``(0, L, final go
 abstractly demonstrated episode has one row per subgoal it pursued, and trajectory
 extrapolation (thesis 4.2.3) is just ``start = 0`` for every row — no episode is copied.
 
-Sampling is uniform over valid rows, then uniform over ``t ∈ [start, end)``; with probability
+Sampling is uniform over valid rows, then uniform over ``t ∈ [start, end)`` (or, with
+``by="transitions"``, uniform over the transitions the rows cover, a row's weight its length:
+the UOF authors' flat transition memory, whose option segments partition each episode); with probability
 ``1 − 1/(1 + k)`` (0.8 for k = 4) the goal is relabelled by one of the HER strategies
 
 * ``future``:  achieved goal at ``t' ∈ [t+1, end]`` (same row),
@@ -126,15 +128,40 @@ def sample_rows(buf: Buffer, key: jax.Array, n: int):
     return slot, buf.row_start[slot, r], buf.row_end[slot, r], buf.row_goal[slot, r]
 
 
+def sample_transitions(buf: Buffer, key: jax.Array, n: int):
+    """``n`` transitions uniformly over those the valid rows cover (a row weighs its length):
+    (slot, start, end, goal, t) of each one's row."""
+    R = buf.row_start.shape[1]
+    valid = jnp.arange(R)[None] < buf.n_rows[:, None]
+    row_len = jnp.where(valid, buf.row_end - buf.row_start, 0)          # (S, R)
+    slot_len = jnp.sum(row_len, 1)
+    cum = jnp.cumsum(slot_len)
+    u = _randint(key, (n,), 0, jnp.maximum(cum[-1], 1))
+    slot = jnp.searchsorted(cum, u, side="right", method="scan_unrolled").astype(jnp.int32)
+    slot = jnp.minimum(slot, buf.num_slots - 1)
+    off = u - (cum[slot] - slot_len[slot])                               # within the slot's rows
+    cum_row = jnp.cumsum(row_len[slot], 1)                               # (n, R)
+    r = jnp.minimum(jnp.sum(cum_row <= off[:, None], 1), R - 1)
+    rows = jnp.arange(n)
+    t = buf.row_start[slot, r] + off - (cum_row[rows, r] - row_len[slot, r])
+    return slot, buf.row_start[slot, r], buf.row_end[slot, r], buf.row_goal[slot, r], t
+
+
 def sample(buf: Buffer, key: jax.Array, batch_size: int,
            compute_reward: Callable[[jax.Array, jax.Array], jax.Array],
-           strategy: str = "future", k: int = 4) -> Transition:
-    """A HER mini-batch (see the module docstring). The buffer must hold at least one row."""
+           strategy: str = "future", k: int = 4, by: str = "rows") -> Transition:
+    """A HER mini-batch (see the module docstring); ``by``: "rows" (uniform over rows, then
+    over their transitions) or "transitions". The buffer must hold at least one row."""
     if strategy not in STRATEGIES:
         raise ValueError(f"unknown HER strategy {strategy!r}; valid: {', '.join(STRATEGIES)}")
+    if by not in ("rows", "transitions"):
+        raise ValueError(f"unknown sampling {by!r}; valid: rows, transitions")
     k_row, k_t, k_her, k_goal, k_slot = jax.random.split(key, 5)
-    slot, start, end, goal = sample_rows(buf, k_row, batch_size)
-    t = _randint(k_t, (batch_size,), start, end)
+    if by == "rows":
+        slot, start, end, goal = sample_rows(buf, k_row, batch_size)
+        t = _randint(k_t, (batch_size,), start, end)
+    else:
+        slot, start, end, goal, t = sample_transitions(buf, k_row, batch_size)
 
     if strategy == "future":
         g_slot, g_t = slot, _randint(k_goal, (batch_size,), t + 1, end + 1)

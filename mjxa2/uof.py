@@ -128,6 +128,10 @@ class UOFConfig:
     """transitions per level"""
     her_k: int = 4
     """low-level hindsight goals per transition (future, within the option segment)"""
+    sample_by: str = "transitions"
+    """low-level mini-batches uniform over stored transitions, as the authors' flat memory
+    (a segment weighs its length); "rows": uniform over option segments, then within one (this
+    project before session 24: one-step segments outweighed long ones)"""
     test_episodes: int = 30
     """test episodes per evaluation (each of the two kinds)"""
     test_steps: int = 50
@@ -154,8 +158,9 @@ class UOFParams:
       subtask, ``success_all_goals`` for each subtask's in turn (:func:`make_evaluate`); the
       separated baseline (no goal input) and tasks without per-subtask goals always train on it.
     * ``trivial_rows`` (1/0): an option segment chosen where its goal already holds gets a
-      low-level replay row (this project before session 18); 0: no row, as Algorithm 2 runs no
-      low-level step "while" the goal is achieved (see :func:`store_low`).
+      low-level replay row for its one step (the authors' code, whose option loop runs at least
+      one step; this project before session 18 and since session 24); 0: no row, as Algorithm
+      2 runs no low-level step "while" the goal is achieved (see :func:`store_low`).
     """
     eta: jax.Array
     tau_s: jax.Array
@@ -326,7 +331,8 @@ def train_low(low, low_state, buffer: replay.Buffer, key, cfg, compute_reward, e
     where ``enabled`` is off or the buffer has no row yet. Returns ``(low_state, losses)``."""
     def one(s, k):
         k1, k2 = jax.random.split(k)
-        batch = replay.sample(buffer, k1, cfg.batch_size, compute_reward, "future", cfg.her_k)
+        batch = replay.sample(buffer, k1, cfg.batch_size, compute_reward, "future", cfg.her_k,
+                              cfg.sample_by)
         s, m = low.update(s, batch, k2)
         return s, m["loss"]
     new, loss = jax.lax.scan(one, low_state, jax.random.split(key, cfg.low_updates))
@@ -489,7 +495,7 @@ def vmapped(task: OptionTask, low, high, cfg: UOFConfig):
 
 
 def params(eta=0.75, tau_s=0.3, adaptive=True, mode="parallel", phase=0, sample_goals=True,
-           trivial_rows=False) -> UOFParams:
+           trivial_rows=True) -> UOFParams:
     """Member parameters; ``separate`` mode: phase 0 trains the option alone on demonstrations
     (η = 1), phase 1 the high level alone on the frozen option."""
     if mode not in MODES:

@@ -82,7 +82,9 @@ def test_bad_input(capsys, argv, match):
     (["uof", "--also", ""], "--also takes a quoted block"),
     (["hac", "--also", "ae=0"], "hac has no adaptive exploration"),
     (["uof", "--grid", "trivial=0,2"], "--grid trivial values must be 0 or 1"),
-    (["hac", "--trivial-segments"], "hac has no option segments"),
+    (["hac", "--no-trivial-segments"], "hac has no option segments"),
+    (["hac", "--sample-by", "rows"], "hac has no option segments"),
+    (["uof", "--sample-by", "episodes"], "valid: transitions, rows"),
     (["hac", "--grid", "sample=1,0"], "hac has no option segments"),
     (["uof", "--substeps", "0"], "--substeps must be >= 1"),
     (["uof", "--finger-kp", "0"], "--finger-kp must be > 0"),
@@ -111,7 +113,8 @@ def test_uof_physics_options_reach_the_env():
 
 def test_uof_goal_and_row_rules_are_member_parameters():
     """The three task-1 rules (sampled goals without / with trivial-segment rows, the end goal
-    only) as grid points of one program; the flags set the base point; configs written before
+    only) as grid points of one program; the flags set the base point (since session 24:
+    trivial rows and transition-uniform batches, as the authors' code); configs written before
     the rules were per member read as the code that wrote them."""
     from mjxa2 import cli_uof
 
@@ -119,18 +122,25 @@ def test_uof_goal_and_row_rules_are_member_parameters():
     config = parse(["--grid", "trivial=0,1", "--also", "sample=0", "--seeds", "2"])
     assert [(m["seed"], m["sample"], m["trivial"]) for m in config["members"]] == [
         (0, True, False), (1, True, False), (0, True, True), (1, True, True),
-        (0, False, False), (1, False, False)]
+        (0, False, True), (1, False, True)]
     assert "sample_goals" not in config["run"]
     hp = cli_uof.member_params(config, 0)
     np.testing.assert_array_equal(hp.sample_goals, [1, 1, 1, 1, 0, 0])
-    np.testing.assert_array_equal(hp.trivial_rows, [0, 0, 1, 1, 0, 0])
+    np.testing.assert_array_equal(hp.trivial_rows, [0, 0, 1, 1, 1, 1])
+    assert config["run"]["sample_by"] == "transitions"
+    assert parse(["--sample-by", "rows"])["run"]["sample_by"] == "rows"
     assert [m["seed"] for m in parse(["--seeds", "2", "--seed-start", "2"])["members"]] == [2, 3]
-    m = parse(["--final-goal-only", "--trivial-segments"])["members"][0]
-    assert (m["sample"], m["trivial"]) == (False, True)
+    m = parse(["--final-goal-only", "--no-trivial-segments"])["members"][0]
+    assert (m["sample"], m["trivial"]) == (False, False)
     old = {**config, "members": [{"seed": 0, "demo": 0.75, "ae": True}]}
     for run, sample in (({}, 0), ({"sample_goals": True}, 1)):      # before / since session 17
         hp = cli_uof.member_params({**old, "run": run}, 0)
         assert (float(hp.sample_goals[0]), float(hp.trivial_rows[0])) == (sample, 0)
+    import envs_mjx                       # and batches by option segment before session 24
+    env = envs_mjx.make("uof_task1")
+    legacy = {k: v for k, v in config["run"].items() if k != "sample_by"}
+    assert cli_uof.build({**config, "run": legacy}, env)[3].sample_by == "rows"
+    assert cli_uof.build(config, env)[3].sample_by == "transitions"
 
 
 def test_physics_options_reach_the_env_and_its_saved_config():

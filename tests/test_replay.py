@@ -77,6 +77,27 @@ def test_rows_are_sampled_uniformly(buf):
     assert len(freq) == 6 and np.allclose(freq, 1 / 6, atol=0.01)
 
 
+def test_transitions_are_sampled_uniformly_over_what_the_rows_cover(buf):
+    """``by="transitions"`` (the UOF authors' flat memory): every covered (slot, row, t) as
+    likely as any other, so a row weighs its length; t always lies in its row."""
+    n = 120000
+    slot, start, end, goal, t = map(np.asarray, jax.jit(
+        lambda k: replay.sample_transitions(buf, k, n))(jax.random.PRNGKey(4)))
+    assert ((start <= t) & (t < end)).all()
+    row = goal[:, 1].astype(int)
+    covered = {(s, r, u) for s in range(3) for r, (a, b) in enumerate(rows_of(buf, s))
+               for u in range(a, b)}                       # 10 + (3 + 7 + 10) + (4 + 2) = 36
+    drawn = list(zip(slot.tolist(), row.tolist(), t.tolist()))
+    assert set(drawn) == covered
+    counts = np.bincount([sorted(covered).index(d) for d in drawn[:20000]], minlength=36)
+    assert np.allclose(counts / 20000, 1 / 36, atol=0.01)
+    # the batch the learner sees: episode 3's short segment (4, 6) gets 2 of 36 draws, not 1 / 6
+    batch = jax.tree.map(np.asarray, jax.jit(lambda k: replay.sample(
+        buf, k, 30000, reward_fn, "future", 4, by="transitions"))(jax.random.PRNGKey(5)))
+    ep, tt = decode(buf, batch)
+    assert abs(np.mean((ep == 3) & (tt >= 4)) - 2 / 36) < 0.01
+
+
 @pytest.mark.parametrize("strategy", replay.STRATEGIES)
 def test_her_windows_and_rewards(buf, strategy):
     b = draw(buf, strategy)
