@@ -13,8 +13,9 @@ episode's high-level goal is that of a subtask drawn among its outcome's chain (
 for the end subtask and, as the authors' code, for every subtask's goal in turn. An option
 chosen where its goal already holds runs one step, which gets a low-level replay row (the
 authors' code; ``--no-trivial-segments`` or ``trivial=0``: none, Algorithm 2's "while", the
-default of sessions 18–23); low-level mini-batches are uniform over the stored transitions (the
-authors' flat memory; ``--sample-by rows``: over option segments, as before session 24).
+default of sessions 18–23); low-level mini-batches are uniform over option segments
+(``--sample-by transitions``: over the stored transitions, the authors' flat memory, which
+learnt place slower on task 1 — README, session 24).
 Writes ``config.json``, ``metrics.jsonl`` and a checkpoint into ``--out``; ``--resume``
 continues. Bad input exits with code 2 and one line, before any compilation.
 
@@ -70,9 +71,9 @@ def build_parser(experiment: str = "uof"):
                    help="UOF: give an option chosen where its goal already holds no low-level "
                         "replay row (Algorithm 2's \"while\"; the default gives its one step a "
                         "row, as the authors' code)")
-    p.add_argument("--sample-by", default="transitions",
-                   help="UOF: low-level mini-batches uniform over transitions (the authors' "
-                        "flat memory) | rows (over option segments, this project before session 24)")
+    p.add_argument("--sample-by", default="rows",
+                   help="UOF: low-level mini-batches uniform over option segments (rows) | "
+                        "over transitions (the authors' flat memory; learnt place slower)")
     p.add_argument("--tau-s", type=float, default=0.3, help="success-rate Polyak rate τ_S ∈ (0, 1]")
     p.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
                    help="sweep demo (η), ae (1/0), sample (1/0: --final-goal-only) or trivial "
@@ -162,7 +163,7 @@ def validate(args, experiment: str = "uof") -> dict:
         if args.horizon < 1:
             fail(f"--horizon must be >= 1, got {args.horizon}")
         if (any("sample" in b or "trivial" in b for b in (grid, *also)) or args.final_goal_only
-                or args.no_trivial_segments or args.sample_by != "transitions"):
+                or args.no_trivial_segments or args.sample_by != "rows"):
             fail("hac has no option segments or sampled high-level goals; drop "
                  "sample / trivial, --final-goal-only, --no-trivial-segments, --sample-by")
     epochs = args.epochs or THESIS_EPOCHS.get(task, 301)
@@ -230,7 +231,7 @@ def build(config: dict, env):
                           task.num_options,
                           giol.GIOLConfig(value_clip=(-float(env.episode_length), 0.0)))
     run = {k: v for k, v in config["run"].items() if k != "sample_goals"}   # now per member
-    run.setdefault("sample_by", "rows")          # configs before session 24 sampled rows
+    run.setdefault("sample_by", "rows")          # configs before session 24: rows, as now
     cfg = uof.UOFConfig(**run, test_steps=env.config.test_episode_length)
     return task, low, high, cfg, uof.vmapped
 

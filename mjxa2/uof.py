@@ -128,10 +128,10 @@ class UOFConfig:
     """transitions per level"""
     her_k: int = 4
     """low-level hindsight goals per transition (future, within the option segment)"""
-    sample_by: str = "transitions"
-    """low-level mini-batches uniform over stored transitions, as the authors' flat memory
-    (a segment weighs its length); "rows": uniform over option segments, then within one (this
-    project before session 24: one-step segments outweighed long ones)"""
+    sample_by: str = "rows"
+    """low-level mini-batches uniform over option segments, then within one (one-step
+    segments weigh as much as long ones); "transitions": uniform over the stored transitions,
+    as the authors' flat memory — on task 1 it learnt place slower (README, session 24)"""
     test_episodes: int = 30
     """test episodes per evaluation (each of the two kinds)"""
     test_steps: int = 50

@@ -83,7 +83,7 @@ def test_bad_input(capsys, argv, match):
     (["hac", "--also", "ae=0"], "hac has no adaptive exploration"),
     (["uof", "--grid", "trivial=0,2"], "--grid trivial values must be 0 or 1"),
     (["hac", "--no-trivial-segments"], "hac has no option segments"),
-    (["hac", "--sample-by", "rows"], "hac has no option segments"),
+    (["hac", "--sample-by", "transitions"], "hac has no option segments"),
     (["uof", "--sample-by", "episodes"], "valid: transitions, rows"),
     (["hac", "--grid", "sample=1,0"], "hac has no option segments"),
     (["uof", "--substeps", "0"], "--substeps must be >= 1"),
@@ -114,7 +114,8 @@ def test_uof_physics_options_reach_the_env():
 def test_uof_goal_and_row_rules_are_member_parameters():
     """The three task-1 rules (sampled goals without / with trivial-segment rows, the end goal
     only) as grid points of one program; the flags set the base point (since session 24:
-    trivial rows and transition-uniform batches, as the authors' code); configs written before
+    trivial rows, as the authors' code; batches by segment unless --sample-by transitions);
+    configs written before
     the rules were per member read as the code that wrote them."""
     from mjxa2 import cli_uof
 
@@ -127,8 +128,8 @@ def test_uof_goal_and_row_rules_are_member_parameters():
     hp = cli_uof.member_params(config, 0)
     np.testing.assert_array_equal(hp.sample_goals, [1, 1, 1, 1, 0, 0])
     np.testing.assert_array_equal(hp.trivial_rows, [0, 0, 1, 1, 1, 1])
-    assert config["run"]["sample_by"] == "transitions"
-    assert parse(["--sample-by", "rows"])["run"]["sample_by"] == "rows"
+    assert config["run"]["sample_by"] == "rows"
+    assert parse(["--sample-by", "transitions"])["run"]["sample_by"] == "transitions"
     assert [m["seed"] for m in parse(["--seeds", "2", "--seed-start", "2"])["members"]] == [2, 3]
     m = parse(["--final-goal-only", "--no-trivial-segments"])["members"][0]
     assert (m["sample"], m["trivial"]) == (False, False)
@@ -140,7 +141,8 @@ def test_uof_goal_and_row_rules_are_member_parameters():
     env = envs_mjx.make("uof_task1")
     legacy = {k: v for k, v in config["run"].items() if k != "sample_by"}
     assert cli_uof.build({**config, "run": legacy}, env)[3].sample_by == "rows"
-    assert cli_uof.build(config, env)[3].sample_by == "transitions"
+    flat = parse(["--sample-by", "transitions"])
+    assert cli_uof.build(flat, env)[3].sample_by == "transitions"
 
 
 def test_physics_options_reach_the_env_and_its_saved_config():
