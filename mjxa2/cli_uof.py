@@ -72,8 +72,9 @@ def build_parser(experiment: str = "uof"):
                         "replay row (Algorithm 2's \"while\"; the default gives its one step a "
                         "row, as the authors' code)")
     p.add_argument("--sample-by", default="rows",
-                   help="UOF: low-level mini-batches uniform over option segments (rows) | "
-                        "over transitions (the authors' flat memory; learnt place slower)")
+                   help="UOF: low-level mini-batches uniform over option segments (rows) or "
+                        "over stored transitions (transitions: the authors' flat memory, which "
+                        "learnt place slower)")
     p.add_argument("--tau-s", type=float, default=0.3, help="success-rate Polyak rate τ_S ∈ (0, 1]")
     p.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
                    help="sweep demo (η), ae (1/0), sample (1/0: --final-goal-only) or trivial "
@@ -123,12 +124,12 @@ def _grid(specs):
 
 
 def validate(args, experiment: str = "uof") -> dict:
-    from mjxa2 import uof
+    from mjxa2 import replay, uof
     task = task_name(args.task)
     if task is None:
         fail(f"unknown task {args.task!r}; valid: {VALID_TASKS}")
-    if args.sample_by not in ("transitions", "rows"):
-        fail(f"unknown --sample-by {args.sample_by!r}; valid: transitions, rows")
+    if args.sample_by not in replay.SAMPLINGS:
+        fail(f"unknown --sample-by {args.sample_by!r}; valid: {', '.join(replay.SAMPLINGS)}")
     if args.mode not in uof.MODES:
         fail(f"unknown mode {args.mode!r}; valid: {', '.join(uof.MODES)}")
     if args.high not in ("universal", "separated"):

@@ -7,10 +7,10 @@ episode, conditioned on ``goal``". A plain episode has one row ``(0, L, final go
 abstractly demonstrated episode has one row per subgoal it pursued, and trajectory
 extrapolation (thesis 4.2.3) is just ``start = 0`` for every row — no episode is copied.
 
-Sampling is uniform over valid rows, then uniform over ``t ∈ [start, end)`` (or, with
-``by="transitions"``, uniform over the transitions the rows cover, a row's weight its length:
-the UOF authors' flat transition memory, whose option segments partition each episode); with probability
-``1 − 1/(1 + k)`` (0.8 for k = 4) the goal is relabelled by one of the HER strategies
+Sampling is uniform over valid rows, then uniform over ``t ∈ [start, end)`` (``by="rows"``),
+or uniform over the transitions the rows cover, a row weighing its length (``by="transitions"``:
+the UOF authors' flat transition memory, whose option segments partition each episode); with
+probability ``1 − 1/(1 + k)`` (0.8 for k = 4) the goal is relabelled by one of the HER strategies
 
 * ``future``:  achieved goal at ``t' ∈ [t+1, end]`` (same row),
 * ``final``:   achieved goal at ``end`` (same row),
@@ -30,6 +30,7 @@ import jax.numpy as jnp
 from flax import struct
 
 STRATEGIES = ("future", "final", "episode", "random")
+SAMPLINGS = ("rows", "transitions")
 
 
 @struct.dataclass
@@ -154,8 +155,8 @@ def sample(buf: Buffer, key: jax.Array, batch_size: int,
     over their transitions) or "transitions". The buffer must hold at least one row."""
     if strategy not in STRATEGIES:
         raise ValueError(f"unknown HER strategy {strategy!r}; valid: {', '.join(STRATEGIES)}")
-    if by not in ("rows", "transitions"):
-        raise ValueError(f"unknown sampling {by!r}; valid: rows, transitions")
+    if by not in SAMPLINGS:
+        raise ValueError(f"unknown sampling {by!r}; valid: {', '.join(SAMPLINGS)}")
     k_row, k_t, k_her, k_goal, k_slot = jax.random.split(key, 5)
     if by == "rows":
         slot, start, end, goal = sample_rows(buf, k_row, batch_size)

@@ -84,7 +84,7 @@ def test_bad_input(capsys, argv, match):
     (["uof", "--grid", "trivial=0,2"], "--grid trivial values must be 0 or 1"),
     (["hac", "--no-trivial-segments"], "hac has no option segments"),
     (["hac", "--sample-by", "transitions"], "hac has no option segments"),
-    (["uof", "--sample-by", "episodes"], "valid: transitions, rows"),
+    (["uof", "--sample-by", "episodes"], "valid: rows, transitions"),
     (["hac", "--grid", "sample=1,0"], "hac has no option segments"),
     (["uof", "--substeps", "0"], "--substeps must be >= 1"),
     (["uof", "--finger-kp", "0"], "--finger-kp must be > 0"),
