@@ -110,27 +110,37 @@ def segment_transitions(out: dict, key: jax.Array, env, horizon: int, to_action)
     return jax.tree.map(cat, *rows), cat(*ok)
 
 
-def make_train(task: uof.OptionTask, low, high, cfg: HACConfig):
-    """``init(key, hp)`` / ``train_epoch(state)`` of two-level HAC: the high level (DDPG over
-    the low-level goal space, conditioned on the final goal) proposes a subgoal every H steps
-    or when the last one is reached; demonstrated episodes (η) propose the chain's subgoals
-    instead; a proposal is tested (greedy low level) with probability λ. High-level rows per
-    subgoal: hindsight action (achieved subgoal), one hindsight goal (a later segment's
-    achieved subgoal as the goal) and, for a failed test, the −H penalty (module docstring)."""
-    env, I = task.env, task.num_options
-    T, E, H, G = env.episode_length, cfg.episodes, cfg.horizon, env.goal_size
+def action_maps(env):
+    """``(to_goal, to_action)``: the high level's actions in [−1, 1] ↔ points of the goal box
+    (:func:`goal_bounds`)."""
     lo, hi = goal_bounds(env)
-    to_goal = lambda a: lo + (jnp.clip(a, -1, 1) + 1.0) * 0.5 * (hi - lo)
-    to_action = lambda g: jnp.clip(2.0 * (g - lo) / (hi - lo) - 1.0, -1, 1)
+    return (lambda a: lo + (jnp.clip(a, -1, 1) + 1.0) * 0.5 * (hi - lo),
+            lambda g: jnp.clip(2.0 * (g - lo) / (hi - lo) - 1.0, -1, 1))
+
+
+def make_rollout(task: uof.OptionTask, low, high, horizon: int):
+    """``rollout(low_state, high_state, key, demo[E], steps, low_ex, high_ex, goal_at)``: E
+    episodes of both HAC levels. The high level (conditioned on the final goal) proposes a
+    subgoal at step 0, every H steps and when the last one is reached; demonstrated episodes
+    propose the chain's next subgoal instead; a proposal is tested (no low-level noise) with
+    probability λ. ``goal_at`` (E,) int or None: the chain position whose subtask's low-level
+    goal at reset each episode asks for (the chain cut there; −1: the end goal)."""
+    env, H, G = task.env, horizon, task.env.goal_size
+    to_goal, to_action = action_maps(env)
     reset, step = jax.vmap(env.reset), jax.vmap(env.step)
     option_goals, chain = jax.vmap(task.option_goals), jax.vmap(task.chain)
 
-    def rollout(st_low, st_high, key, demo, T_, low_ex=None, high_ex=None):
+    def rollout(st_low, st_high, key, demo, T_, low_ex=None, high_ex=None, goal_at=None):
         k_reset, k_steps = jax.random.split(key)
         s0 = reset(jax.random.split(k_reset, demo.shape[0]))
         chains = chain(s0)
         final = s0.obs["desired_goal"]
         K, rows = chains.shape[1], jnp.arange(demo.shape[0])
+        if goal_at is not None:   # (E,) chain position of the desired goal, −1: the end goal
+            cut = goal_at >= 0
+            last = jnp.where(cut, goal_at, K - 1)
+            chains = jnp.where(jnp.arange(K) <= last[:, None], chains, chains[rows, last][:, None])
+            final = jnp.where(cut[:, None], option_goals(s0)[rows, chains[rows, last]], final)
 
         def body(carry, xs):
             state, sg, prop, ptr, age, choose, testing, done = carry
@@ -167,6 +177,51 @@ def make_train(task: uof.OptionTask, low, high, cfg: HACConfig):
         out["ag_all"] = jnp.concatenate([out["ag"], last.obs["achieved_goal"][:, None]], 1)
         out["final"], out["success"] = final, done
         return out
+
+    return rollout
+
+
+def make_evaluate(task: uof.OptionTask, low, high, cfg: HACConfig):
+    """Pure ``evaluate(low_state, high_state, key) -> metrics``, greedy, one batched rollout:
+    ``success`` (both levels) and ``low_success`` (the demonstrated chain) for the end goal,
+    ``test_episodes`` each, and the authors' code's every-goal tests (its HAC asks for each
+    subtask's low-level goal in turn, success if achieved at any step, as UOF's
+    :func:`mjxa2.uof.make_evaluate`): ⌈``test_episodes`` / K⌉ episodes per chain position k,
+    the desired goal that of subtask k at reset (the chain cut there) — ``success_by_goal``
+    (K,), ``success_all_goals``, ``low_success_by_goal``, ``low_success_all_goals``. A faulted
+    test episode fails."""
+    rollout = make_rollout(task, low, high, cfg.horizon)
+    n = cfg.test_episodes
+    K = jax.eval_shape(lambda k: task.chain(task.env.reset(k)), jax.random.PRNGKey(0)).shape[0]
+    m = -(-n // K)                                     # test episodes per goal
+    # episodes: n on the chain, n greedy (the end goal), then K·m greedy and K·m on the chain
+    # for the goal at chain position e mod K
+    at = jnp.arange(K * m) % K
+    goal_at = jnp.concatenate([jnp.full(2 * n, -1), at, at])
+    demo = jnp.concatenate([jnp.arange(2 * n) < n, jnp.zeros(K * m, bool), jnp.ones(K * m, bool)])
+
+    def evaluate(low_state, high_state, key):
+        out = rollout(low_state, high_state, key, demo, cfg.test_steps, goal_at=goal_at)
+        won = out["success"] & ~jnp.any(out["fault"], 1)
+        by_goal = lambda w: jnp.mean(w.reshape(m, K), 0)
+        high_k, low_k = by_goal(won[2 * n:2 * n + K * m]), by_goal(won[2 * n + K * m:])
+        return {"low_success": jnp.mean(won[:n]), "success": jnp.mean(won[n:2 * n]),
+                "success_by_goal": high_k, "success_all_goals": jnp.mean(high_k),
+                "low_success_by_goal": low_k, "low_success_all_goals": jnp.mean(low_k)}
+
+    return evaluate
+
+
+def make_train(task: uof.OptionTask, low, high, cfg: HACConfig):
+    """``init(key, hp)`` / ``train_epoch(state)`` of two-level HAC (:func:`make_rollout`),
+    demonstrated episodes in a proportion η. High-level rows per subgoal: hindsight action
+    (achieved subgoal), one hindsight goal (a later segment's achieved subgoal as the goal)
+    and, for a failed test, the −H penalty (module docstring); tests by :func:`make_evaluate`."""
+    env, I = task.env, task.num_options
+    T, E, H, G = env.episode_length, cfg.episodes, cfg.horizon, env.goal_size
+    to_action = action_maps(env)[1]
+    rollout = make_rollout(task, low, high, H)
+    evaluate = make_evaluate(task, low, high, cfg)
 
     def init(key, hp):
         k1, k2, key = jax.random.split(key, 3)
@@ -207,13 +262,9 @@ def make_train(task: uof.OptionTask, low, high, cfg: HACConfig):
 
     def train_epoch(st):
         st, m = jax.lax.scan(cycle, st, None, length=cfg.cycles)
-        key, k1, k2 = jax.random.split(st.key, 3)
-        n = cfg.test_episodes
-        demo_out = rollout(st.low, st.high, k1, jnp.ones(n, bool), cfg.test_steps)
-        high_out = rollout(st.low, st.high, k2, jnp.zeros(n, bool), cfg.test_steps)
+        key, k1, _ = jax.random.split(st.key, 3)
         metrics = {k: jnp.sum(v) if k == "physics_faults" else jnp.mean(v) for k, v in m.items()}
-        metrics.update(low_success=jnp.mean(demo_out["success"]),
-                       success=jnp.mean(high_out["success"]), env_steps=st.env_steps)
+        metrics.update(evaluate(st.low, st.high, k1), env_steps=st.env_steps)
         return st.replace(key=key, epoch=st.epoch + 1), metrics
 
     return init, train_epoch

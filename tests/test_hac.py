@@ -69,6 +69,33 @@ def test_hac_trains_both_levels_on_the_toy_task(tmp_path):
     assert_restores_as_the_same_program(st, tmp_path)
 
 
+def test_every_goal_test_asks_each_subtask_goal_in_turn():
+    """The authors' HAC test: each subtask's low-level goal (at reset) as the desired goal,
+    success if achieved at any step. A scripted low level walks to its subgoal; a high level
+    that proposes the desired goal succeeds on every goal, one that always proposes landmark A
+    on "at A" (and on "at B" only where the walk to A passes B)."""
+    env = _toy()
+    task = uof.chain_task(env)
+    walk = lambda ls, obs, g, k, ex: jnp.clip((g - obs[:, :2]) / 0.12, -1, 1)
+    walker = type("Walk", (), {"act": staticmethod(walk)})
+    cfg = hac.HACConfig(horizon=6, test_episodes=16, test_steps=20)
+    to_action = hac.action_maps(env)[1]
+    proposals = {"desired": lambda hs, obs, g, k, ex: to_action(g),
+                 "A": lambda hs, obs, g, k, ex: to_action(obs[:, 2:4])}
+    m = {name: jax.jit(hac.make_evaluate(task, walker, type("Fixed", (), {"act": staticmethod(f)}),
+                                         cfg))(None, None, jax.random.PRNGKey(0))
+         for name, f in proposals.items()}
+    np.testing.assert_allclose(m["desired"]["success_by_goal"], [1.0, 1.0])
+    assert float(m["desired"]["success"]) == 1.0
+    by_goal = np.asarray(m["A"]["success_by_goal"])
+    assert by_goal[0] == 1.0 and by_goal[1] < 0.5, by_goal
+    np.testing.assert_allclose(m["A"]["success_all_goals"], by_goal.mean())
+    # the low-level test: the demonstrated chain (cut at each goal) whatever the high level
+    for name in proposals:
+        np.testing.assert_allclose(m[name]["low_success_by_goal"], [1.0, 1.0])
+        assert float(m[name]["low_success"]) == 1.0
+
+
 def test_testing_probability():
     p = float(jnp.mean(hac.choose_testing(jax.random.PRNGKey(0), (20000,))))
     assert abs(p - 0.3) < 0.02
