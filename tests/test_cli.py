@@ -363,6 +363,24 @@ def test_uof_run_stops_at_its_time_limit_and_resumes(tmp_path, capsys):
         assert e.value.code == 2 and match in capsys.readouterr().err
 
 
+def test_hac_run_reports_the_every_goal_tests(tmp_path, capsys):
+    """``train.py hac`` end to end on task 1 (one tiny epoch): its tests of every subtask's
+    goal (⌈2 / 3⌉ = 1 episode per goal) reach the epoch line and metrics.jsonl."""
+    from mjxa2 import io
+
+    run = tmp_path / "hac"
+    assert train.main(["hac", "--task", "1", "--cycles", "1", "--episodes", "2", "--updates", "2",
+                       "--test-episodes", "2", "--buffer", "2000", "--seeds", "1", "--epochs", "1",
+                       "--quiet", "--out", str(run)]) == 0
+    assert "every goal" in capsys.readouterr().out
+    (row,) = io.load_metrics(run)
+    by_goal = np.asarray(row["success_by_goal"])
+    assert by_goal.shape == (1, 3) and set(by_goal.ravel()) <= {0.0, 1.0}
+    np.testing.assert_allclose(row["success_all_goals"], by_goal.mean(1), atol=1e-6)
+    assert np.asarray(row["low_success_by_goal"]).shape == (1, 3)
+    assert {"success", "low_success", "high_loss", "physics_faults"} <= set(row)
+
+
 def test_also_adds_grid_points_to_one_program(tmp_path, capsys):
     """--also: Fig. 4.9's variants and an η ablation as one program; a point given twice runs
     once; eval.py --select picks the ablation's curves out of the run."""
