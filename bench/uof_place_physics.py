@@ -214,8 +214,8 @@ def main(argv=None) -> int:
                                                                          ((1, 1, 1), 1))])}
         print(json.dumps(rec), flush=True)
         recs.append(rec)
-    tag = "" if a.settings == "default,6:2/4" else "_" + a.settings.replace(":", "-").replace(
-        "/", "-").replace(",", "_").replace("+", "_")
+    tag = "" if a.settings == "default,6:2/4" else "_" + a.settings.translate(
+        str.maketrans(":/,+", "--__"))
     path = Path(a.out) / f"uof_place_physics_{a.task}{tag}_cpu.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(recs, indent=1) + "\n")

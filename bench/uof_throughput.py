@@ -88,9 +88,8 @@ def main(argv=None) -> int:
         print(f"unknown task {a.task!r}; valid: {', '.join(valid)}", file=sys.stderr)
         return 2
     physics = cli.physics_options(a, a.task, "uof_throughput.py")
-    env = cli.make_env({"task": a.task, "physics": physics})
-    if a.smoke:
-        env = envs_mjx.make(a.task, episode_length=4, scene=env.config.scene)
+    tiny = {"episode_length": 4} if a.smoke else {}
+    env = cli.make_env({"task": a.task, "physics": physics}, **tiny)
     seeds = [1] if a.smoke else [int(x) for x in a.seeds.split(",")]
     cycles = 1 if a.smoke else a.cycles
     dev = jax.devices()[0]

@@ -57,19 +57,19 @@ def physics_options(args, task: str, prog: str) -> dict | None:
     return physics if kp is None else {**physics, "finger_kp": kp}
 
 
-def make_env(config: dict):
+def make_env(config: dict, **overrides):
     """The run's task, with its ``physics`` overrides (``--substeps``, ``--solver``,
-    ``--finger-kp``) if any."""
+    ``--finger-kp``) if any; ``overrides``: more task-config fields (e.g. ``episode_length``)."""
     import envs_mjx
 
     physics = config.get("physics")
     if not physics:
-        return envs_mjx.make(config["task"])
+        return envs_mjx.make(config["task"], **overrides)
     from envs_mjx import scene
     cfg = scene.with_physics(envs_mjx.default_config(config["task"]).scene, physics["substeps"],
                              physics["solver"] and tuple(physics["solver"]),
                              physics.get("finger_kp"))
-    return envs_mjx.make(config["task"], scene=cfg)
+    return envs_mjx.make(config["task"], scene=cfg, **overrides)
 
 
 class StopAtEpochEnd:

@@ -375,20 +375,17 @@ def make_evaluate(task: OptionTask, low, high, cfg: UOFConfig):
         demo = jnp.concatenate([jnp.arange(2 * n) < n, jnp.zeros(K * m, bool),
                                 jnp.ones(K * m, bool)])
         out = test_rollout(low_state, high_state, key, demo, goal_at=goal_at if K else None)
-        chain_out, high_out, goals_out, low_goals_out = (
-            jax.tree.map(lambda x: x[part], out) for part in (
-                slice(0, n), slice(n, 2 * n), slice(2 * n, 2 * n + K * m),
-                slice(2 * n + K * m, None)))
-        ok1, ok2 = ~jnp.any(chain_out["fault"], 1), ~jnp.any(high_out["fault"], 1)
+        ok = ~jnp.any(out["fault"], 1)                  # a faulted test episode fails
+        won = out["high_success"] & ok
+        chain_out, high_out = (jax.tree.map(lambda x: x[part], out)
+                               for part in (slice(0, n), slice(n, 2 * n)))
         metrics = {"subtask_success": option_success(chain_out, I),
-                   "low_success": jnp.mean(chain_out["high_success"] & ok1),
-                   "success": jnp.mean(high_out["high_success"] & ok2),
-                   "actions_per_subtask": actions_per_subtask(high_out, ok2),
+                   "low_success": jnp.mean(won[:n]), "success": jnp.mean(won[n:2 * n]),
+                   "actions_per_subtask": actions_per_subtask(high_out, ok[n:2 * n]),
                    "first_choice": jnp.mean(jax.nn.one_hot(high_out["option"][:, 0], I), 0)}
         if K:
-            by_goal = lambda o: jnp.mean((o["high_success"] & ~jnp.any(o["fault"], 1))
-                                         .reshape(m, K), 0)
-            high_k, low_k = by_goal(goals_out), by_goal(low_goals_out)
+            by_goal = lambda w: jnp.mean(w.reshape(m, K), 0)
+            high_k, low_k = by_goal(won[2 * n:2 * n + K * m]), by_goal(won[2 * n + K * m:])
             metrics.update(success_by_goal=high_k, success_all_goals=jnp.mean(high_k),
                            low_success_by_goal=low_k, low_success_all_goals=jnp.mean(low_k))
         return metrics

@@ -96,6 +96,26 @@ def test_every_goal_test_asks_each_subtask_goal_in_turn():
         assert float(m[name]["low_success"]) == 1.0
 
 
+def test_a_test_episode_that_faults_after_its_goal_fails():
+    """A walker whose action turns NaN once it stands on landmark B: the goal "at B" is
+    achieved, then the state faults; that test episode counts as a failure."""
+    env = _toy()
+    task = uof.chain_task(env)
+
+    def walk(ls, obs, g, k, ex):
+        on_b = jnp.linalg.norm(obs[:, :2] - obs[:, 4:6], axis=-1) < env.distance_threshold
+        return jnp.where(on_b[:, None], jnp.nan, jnp.clip((g - obs[:, :2]) / 0.12, -1, 1))
+    walker = type("Walk", (), {"act": staticmethod(walk)})
+    to_action = hac.action_maps(env)[1]
+    high = type("Fixed", (), {"act": staticmethod(lambda hs, obs, g, k, ex: to_action(g))})
+    m = hac.make_evaluate(task, walker, high, hac.HACConfig(horizon=6, test_episodes=16,
+                                                            test_steps=20))(
+        None, None, jax.random.PRNGKey(0))
+    # "at A" faults only where the walk to A crosses B; every "at B" episode faults
+    assert float(m["success_by_goal"][0]) > 0.5
+    assert float(m["success_by_goal"][1]) == 0.0 and float(m["success"]) == 0.0
+
+
 def test_testing_probability():
     p = float(jnp.mean(hac.choose_testing(jax.random.PRNGKey(0), (20000,))))
     assert abs(p - 0.3) < 0.02

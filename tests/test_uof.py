@@ -202,6 +202,24 @@ def test_every_goal_test_asks_each_subtask_goal_in_turn():
     assert "success_all_goals" not in plain and float(plain["success"]) == 1.0
 
 
+def test_a_test_episode_that_faults_after_its_goal_fails():
+    """A walker whose action turns NaN once it stands on landmark B: a high level that always
+    picks B achieves "at B", then the state faults; those test episodes count as failures."""
+    env, task, _, _ = _setup(None)
+    task = task._replace(subtask_high_goal=lambda s, i: jax.nn.one_hot(i, task.num_options))
+
+    def walk(ls, obs, g, k, ex):
+        on_b = jnp.linalg.norm(obs[:, :2] - obs[:, 4:6], axis=-1) < env.distance_threshold
+        return jnp.where(on_b[:, None], jnp.nan, jnp.clip((g - obs[:, :2]) / 0.12, -1, 1))
+    walker = type("Walk", (), {"act": staticmethod(walk)})
+    high = type("Fixed", (), {"act": staticmethod(
+        lambda hs, obs, g, k, eps: jnp.full(obs.shape[0], 1, jnp.int32))})
+    m = uof.make_evaluate(task, walker, high, uof.UOFConfig(test_episodes=8, test_steps=20))(
+        None, None, jax.random.PRNGKey(0))
+    assert float(m["success"]) == 0.0 and float(m["success_by_goal"][1]) == 0.0
+    assert float(m["low_success"]) == 0.0 and float(m["low_success_by_goal"][1]) == 0.0
+
+
 def test_parallel_training_learns_both_levels_on_the_toy_task(tmp_path):
     env, task, low, high = _setup(None)
     cfg = uof.UOFConfig(cycles=10, episodes=8, low_updates=20, high_updates=20,
