@@ -191,23 +191,12 @@ def make_evaluate(task: uof.OptionTask, low, high, cfg: HACConfig):
     (K,), ``success_all_goals``, ``low_success_by_goal``, ``low_success_all_goals``. A faulted
     test episode fails."""
     rollout = make_rollout(task, low, high, cfg.horizon)
-    n = cfg.test_episodes
-    K = jax.eval_shape(lambda k: task.chain(task.env.reset(k)), jax.random.PRNGKey(0)).shape[0]
-    m = -(-n // K)                                     # test episodes per goal
-    # episodes: n on the chain, n greedy (the end goal), then K·m greedy and K·m on the chain
-    # for the goal at chain position e mod K
-    at = jnp.arange(K * m) % K
-    goal_at = jnp.concatenate([jnp.full(2 * n, -1), at, at])
-    demo = jnp.concatenate([jnp.arange(2 * n) < n, jnp.zeros(K * m, bool), jnp.ones(K * m, bool)])
+    n, K = cfg.test_episodes, uof.chain_length(task)
 
     def evaluate(low_state, high_state, key):
+        goal_at, demo, m = uof.eval_layout(n, K)
         out = rollout(low_state, high_state, key, demo, cfg.test_steps, goal_at=goal_at)
-        won = out["success"] & ~jnp.any(out["fault"], 1)
-        by_goal = lambda w: jnp.mean(w.reshape(m, K), 0)
-        high_k, low_k = by_goal(won[2 * n:2 * n + K * m]), by_goal(won[2 * n + K * m:])
-        return {"low_success": jnp.mean(won[:n]), "success": jnp.mean(won[n:2 * n]),
-                "success_by_goal": high_k, "success_all_goals": jnp.mean(high_k),
-                "low_success_by_goal": low_k, "low_success_all_goals": jnp.mean(low_k)}
+        return uof.eval_scores(out["success"] & ~jnp.any(out["fault"], 1), n, K, m)
 
     return evaluate
 
@@ -262,7 +251,7 @@ def make_train(task: uof.OptionTask, low, high, cfg: HACConfig):
 
     def train_epoch(st):
         st, m = jax.lax.scan(cycle, st, None, length=cfg.cycles)
-        key, k1, _ = jax.random.split(st.key, 3)
+        key, k1, _ = jax.random.split(st.key, 3)   # a 3-way split, as the training stream had
         metrics = {k: jnp.sum(v) if k == "physics_faults" else jnp.mean(v) for k, v in m.items()}
         metrics.update(evaluate(st.low, st.high, k1), env_steps=st.env_steps)
         return st.replace(key=key, epoch=st.epoch + 1), metrics

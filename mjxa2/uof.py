@@ -343,6 +343,35 @@ def _where_tree(mask, new, old):
     return jax.tree.map(lambda n, o: jnp.where(mask, n, o), new, old)
 
 
+def chain_length(task: OptionTask) -> int:
+    """K: the number of subtasks in an episode's chain."""
+    return jax.eval_shape(lambda k: task.chain(task.env.reset(k)), jax.random.PRNGKey(0)).shape[0]
+
+
+def eval_layout(n: int, K: int):
+    """The test episodes of one batched rollout: n on the demonstrated chain and n greedy, both
+    for the end goal, then K·m greedy and K·m on the chain for the goal at chain position
+    e mod K, m = ⌈n / K⌉ (K = 0: none). Returns ``(goal_at, demo, m)``."""
+    m = -(-n // K) if K else 0
+    at = jnp.arange(K * m) % max(K, 1)
+    goal_at = jnp.concatenate([jnp.full(2 * n, -1), at, at])
+    demo = jnp.concatenate([jnp.arange(2 * n) < n, jnp.zeros(K * m, bool), jnp.ones(K * m, bool)])
+    return goal_at, demo, m
+
+
+def eval_scores(won: jax.Array, n: int, K: int, m: int) -> dict:
+    """``low_success`` / ``success`` (end goal, on the chain / greedy) and, for K > 0, the
+    every-goal scores ``success_by_goal`` (K,), ``success_all_goals``, ``low_success_by_goal``,
+    ``low_success_all_goals`` from the wins of a :func:`eval_layout` batch."""
+    scores = {"low_success": jnp.mean(won[:n]), "success": jnp.mean(won[n:2 * n])}
+    if K:
+        by_goal = lambda w: jnp.mean(w.reshape(m, K), 0)
+        high_k, low_k = by_goal(won[2 * n:2 * n + K * m]), by_goal(won[2 * n + K * m:])
+        scores.update(success_by_goal=high_k, success_all_goals=jnp.mean(high_k),
+                      low_success_by_goal=low_k, low_success_all_goals=jnp.mean(low_k))
+    return scores
+
+
 def make_evaluate(task: OptionTask, low, high, cfg: UOFConfig):
     """Pure ``evaluate(low_state, high_state, key) -> metrics`` of one member: greedy tests of
     the low level on the demonstrated chains (per-subtask success, the S of A2's adaptive
@@ -363,32 +392,18 @@ def make_evaluate(task: OptionTask, low, high, cfg: UOFConfig):
     n, I = cfg.test_episodes, task.num_options
     test_rollout = make_rollout(task, low, high, cfg.test_steps, cfg.separated)
     every_goal = task.subtask_high_goal is not None and not cfg.separated
-    K = (jax.eval_shape(lambda k: task.chain(task.env.reset(k)), jax.random.PRNGKey(0)).shape[0]
-         if every_goal else 0)                                  # the chain's length
-    m = -(-n // K) if K else 0                                  # test episodes per goal
+    K = chain_length(task) if every_goal else 0
 
     def evaluate(low_state, high_state, key):
-        # episodes: n on the chain, n greedy (both for the end goal), then K·m greedy and K·m
-        # on the chain for the goal at chain position e mod K
-        at = jnp.arange(K * m) % max(K, 1)
-        goal_at = jnp.concatenate([jnp.full(2 * n, -1), at, at])
-        demo = jnp.concatenate([jnp.arange(2 * n) < n, jnp.zeros(K * m, bool),
-                                jnp.ones(K * m, bool)])
+        goal_at, demo, m = eval_layout(n, K)
         out = test_rollout(low_state, high_state, key, demo, goal_at=goal_at if K else None)
         ok = ~jnp.any(out["fault"], 1)                  # a faulted test episode fails
-        won = out["high_success"] & ok
         chain_out, high_out = (jax.tree.map(lambda x: x[part], out)
                                for part in (slice(0, n), slice(n, 2 * n)))
-        metrics = {"subtask_success": option_success(chain_out, I),
-                   "low_success": jnp.mean(won[:n]), "success": jnp.mean(won[n:2 * n]),
-                   "actions_per_subtask": actions_per_subtask(high_out, ok[n:2 * n]),
-                   "first_choice": jnp.mean(jax.nn.one_hot(high_out["option"][:, 0], I), 0)}
-        if K:
-            by_goal = lambda w: jnp.mean(w.reshape(m, K), 0)
-            high_k, low_k = by_goal(won[2 * n:2 * n + K * m]), by_goal(won[2 * n + K * m:])
-            metrics.update(success_by_goal=high_k, success_all_goals=jnp.mean(high_k),
-                           low_success_by_goal=low_k, low_success_all_goals=jnp.mean(low_k))
-        return metrics
+        return {"subtask_success": option_success(chain_out, I),
+                "actions_per_subtask": actions_per_subtask(high_out, ok[n:2 * n]),
+                "first_choice": jnp.mean(jax.nn.one_hot(high_out["option"][:, 0], I), 0),
+                **eval_scores(out["high_success"] & ok, n, K, m)}
 
     return evaluate
 
