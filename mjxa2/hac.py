@@ -139,7 +139,7 @@ def make_rollout(task: uof.OptionTask, low, high, horizon: int):
         if goal_at is not None:   # (E,) chain position of the desired goal, −1: the end goal
             cut = goal_at >= 0
             last = jnp.where(cut, goal_at, K - 1)
-            chains = jnp.where(jnp.arange(K) <= last[:, None], chains, chains[rows, last][:, None])
+            chains = uof.cut_chains(chains, last)
             final = jnp.where(cut[:, None], option_goals(s0)[rows, chains[rows, last]], final)
 
         def body(carry, xs):

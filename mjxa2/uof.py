@@ -207,6 +207,14 @@ def high_policy(high, separated: bool):
     return act
 
 
+def cut_chains(chains: jax.Array, last: jax.Array) -> jax.Array:
+    """(E, K) chains ending at position ``last`` (E,): later positions repeat that subtask, so a
+    demonstration stops there."""
+    rows = jnp.arange(chains.shape[0])
+    return jnp.where(jnp.arange(chains.shape[1]) <= last[:, None], chains,
+                     chains[rows, last][:, None])
+
+
 def make_rollout(task: OptionTask, low, high, steps: int, separated: bool = False):
     """``rollout(low_state, high_state, key, demo[E], low_explore, high_eps, sample_goals,
     goal_at)``: E episodes of ``steps`` steps with both levels (Algorithm 2's inner loops). A
@@ -239,7 +247,7 @@ def make_rollout(task: OptionTask, low, high, steps: int, separated: bool = Fals
             else:
                 drawn, cut = goal_at, goal_at >= 0
             last = jnp.where(cut, drawn, K - 1)
-            chains = jnp.where(jnp.arange(K) <= last[:, None], chains, chains[rows, last][:, None])
+            chains = cut_chains(chains, last)
             g_h = jnp.where(cut[:, None],
                             jax.vmap(task.subtask_high_goal)(s0, chains[rows, last]), g_h)
 
