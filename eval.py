@@ -3,7 +3,9 @@
 Prints, for each run and grid point, the final test success (mean ± std over seeds), the
 success early in training, and — where the task has a shortest-path oracle — the step-limit
 cap measured on the very same test episodes; draws the learning curves of all runs into one
-figure (mean ± std over seeds, thesis Fig. 4.9 style).
+figure (mean ± std over seeds, thesis Fig. 4.9 style); ``--panels`` gives each run its own
+panel, three to a row, and ``missing:TITLE`` holds an empty panel's place (the nine-panel Fig. 4.9
+with the runs made so far).
 
 ``python eval.py RUN --video`` (MJX tasks only) renders a few greedy test episodes of the run's
 trained policy (the first seed/member of its checkpoint) headless with MuJoCo and writes
@@ -29,6 +31,7 @@ import numpy as np
 
 from mjxa2 import cli
 
+MISSING = "missing:"   # a run argument "missing:TITLE": an empty panel holding its place (--panels)
 
 def curves_of(run_dir: Path, metric: str = "success") -> list[dict]:
     """One curve per grid point of a run: label, epochs, success[epochs, seeds], cap.
@@ -389,7 +392,9 @@ def gam(args) -> int:
 def main(argv=None) -> int:
     p = cli.Parser(prog="eval.py", description=__doc__,
                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("runs", nargs="+", help="run directories written by train.py")
+    p.add_argument("runs", nargs="+",
+                   help="run directories written by train.py; with --panels, missing:TITLE "
+                        "keeps an empty panel in a figure's grid (a run not made yet)")
     p.add_argument("--figure", default=None,
                    help="learning-curve figure to write (default curves.png; none with --video, "
                         "or with --subgoal-figure alone)")
@@ -433,7 +438,12 @@ def main(argv=None) -> int:
 
     from mjxa2 import io
 
+    missing = [r for r in args.runs if r.startswith(MISSING)]
+    if missing and not args.panels:
+        p.error(f"{missing[0]}: a {MISSING}TITLE panel needs --panels")
     for r in args.runs:
+        if r.startswith(MISSING):
+            continue
         if not (Path(r) / io.CONFIG).exists():
             p.error(f"{r} is not a run directory (no {io.CONFIG})")
     if args.gam:
@@ -446,7 +456,7 @@ def main(argv=None) -> int:
         return test_on(args)
     if args.figure is None and not args.subgoal_figure:
         args.figure = "curves.png"
-    curves = [c for r in args.runs for c in curves_of(Path(r), args.metric)]
+    curves = [c for r in args.runs if not r.startswith(MISSING) for c in curves_of(Path(r), args.metric)]
     if not curves:
         p.error("the runs have no finished epoch yet")
     if args.select:
@@ -457,9 +467,12 @@ def main(argv=None) -> int:
     lines = by_point(curves) if len({c["run"] for c in curves}) == 1 else curves
     panels = None
     if args.panels:
-        runs = dict.fromkeys(c["run"] for c in curves)
-        panels = [(f"{Path(r).name}: {cs[0]['task']} / {cs[0]['agent']}", by_point(cs))
-                  for r in runs if (cs := [c for c in curves if c["run"] == r])]
+        panels = []   # in the order given: a MISSING entry keeps its place in the grid
+        for r in dict.fromkeys(args.runs):
+            if r.startswith(MISSING):
+                panels.append((r[len(MISSING):], None))
+            elif cs := [c for c in curves if c["run"] == str(Path(r))]:
+                panels.append((f"{Path(r).name}: {cs[0]['task']} / {cs[0]['agent']}", by_point(cs)))
     if args.figure:
         io.plot_curves(lines, Path(args.figure), args.title, panels)
         print(f"figure: {args.figure}")

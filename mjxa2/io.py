@@ -133,7 +133,8 @@ def plot_curves(curves: list[dict], path: Path, title: str | None = None,
     """Mean ± std over seeds of test success per epoch, one line per curve
     (thesis Fig. 4.9 style). Each curve: ``label``, ``epochs[N]``, ``success[N, seeds]``,
     optional ``cap`` (a dashed line at the step-limit cap). With ``panels`` — a list of
-    ``(panel title, curves)`` — one subplot each, three to a row (the nine-panel Fig. 4.9)."""
+    ``(panel title, curves)`` — one subplot each, three to a row (the nine-panel Fig. 4.9);
+    curves ``None``: an empty panel marked "not run"."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -144,7 +145,13 @@ def plot_curves(curves: list[dict], path: Path, title: str | None = None,
     fig, axes = plt.subplots(rows, cols, figsize=(5.5 if cols == 1 else 4.2 * cols, 3.8 * rows),
                              squeeze=False)
     for ax, (name, cs) in zip(axes.flat, panels):
-        _draw(ax, cs, name)
+        if cs is None:                      # a run not made: the panel keeps its place
+            ax.text(0.5, 0.5, "not run", ha="center", va="center", color="grey",
+                    transform=ax.transAxes)
+            ax.set_title(name, fontsize=9)
+            ax.set_xticks([]), ax.set_yticks([])
+        else:
+            _draw(ax, cs, name)
     for ax in list(axes.flat)[len(panels):]:
         ax.set_visible(False)
     if title and len(panels) > 1:

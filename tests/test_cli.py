@@ -479,6 +479,15 @@ def test_eval_draws_one_panel_per_run(tmp_path, capsys):
     import matplotlib.image
     h, w = matplotlib.image.imread(fig).shape[:2]
     assert w > 1.5 * h   # two panels side by side
+    nine = tmp_path / "nine.png"   # Fig. 4.9's grid with panels not run yet
+    assert eval_cli.main([runs[1], runs[0], *[f"missing:panel {c}" for c in "cdefghi"],
+                          "--panels", "--figure", str(nine)]) == 0
+    h, w = matplotlib.image.imread(nine).shape[:2]
+    assert 0.8 < w / h < 1.25   # 3 × 3
+    with pytest.raises(SystemExit) as e:
+        eval_cli.main([runs[0], "missing:x", "--figure", str(nine)])
+    assert e.value.code == 2
+    assert "needs --panels" in capsys.readouterr().err
 
 
 def test_fig4_9_manipulation_script_resumes_in_chunks(tmp_path):
