@@ -2,6 +2,8 @@
 its episode is counted in ``physics_faults`` and kept out of the replay buffer, the
 normaliser and ``env_steps``, and training carries on."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -156,9 +158,40 @@ def test_all_faulted_training_carries_on_and_evaluation_fails():
     ts0 = jax.tree.map(np.asarray, init(*sweep.member_inputs(sweep.members([0], {}, HP))))
     ts, m = epoch(jax.tree.map(jnp.asarray, ts0))
     assert int(m["physics_faults"][0]) == CFG.cycles * CFG.episodes
-    assert int(m["eval_physics_faults"][0]) == 2 * CFG.test_episodes
+    # final-goal, chain and direct tests of the first subgoal: every one faulted
+    assert int(m["eval_physics_faults"][0]) == (env.num_subgoals + 1) * CFG.test_episodes
     assert int(m["env_steps"][0]) == 0 and int(ts.buffer.cum_rows[0, -1]) == 0
     assert float(m["success"][0]) == 0.0 and float(m["train_success"][0]) == 0.0
     np.testing.assert_array_equal(m["subgoal_success"][0], 0.0)
+    np.testing.assert_array_equal(m["direct_subgoal_success"][0], 0.0)
     for new, old in zip(jax.tree.leaves(ts.agent.actor), jax.tree.leaves(ts0.agent.actor)):
         np.testing.assert_array_equal(new, old)
+
+
+class FarGoalPoint(FaultyPoint):
+    """No fault, and a final goal outside the unit square the point is clipped to: the
+    waypoint can be reached, the goal never."""
+
+    def reset(self, key):
+        state = super().reset(key)
+        p = state.pipeline_state.replace(goal=jnp.full(2, 2.0, jnp.float32))
+        return self._state(p)
+
+
+@pytest.mark.parametrize("subgoal_eval", loop.SUBGOAL_EVALS)
+def test_direct_tests_give_each_subgoal_alone(subgoal_eval):
+    """A policy that walks to whatever goal it is given: the waypoint given alone is reached
+    in every test, the unreachable final goal never; the chain tests reach the waypoint and
+    stop there. ``direct_mean_success`` (the authors' logged test success) is their mean."""
+    env = FarGoalPoint(p_fault=0.0)
+    agent = make_agent(env)
+    agent = agent._replace(act=lambda st, obs, goal, k, explore: jnp.clip(10 * (goal - obs), -1, 1))
+    cfg = dataclasses.replace(CFG, subgoal_eval=subgoal_eval)
+    init, epoch = loop.vmapped(env, agent, cfg)
+    ts = init(*sweep.member_inputs(sweep.members([0], {"variant": ["adae"]}, HP)))
+    _, m = epoch(ts)
+    np.testing.assert_array_equal(m["direct_subgoal_success"][0], [1.0, 0.0])
+    assert float(m["direct_mean_success"][0]) == 0.5 and float(m["success"][0]) == 0.0
+    want = [1.0, 0.0]   # chain: the waypoint, then the goal; direct: the same as above
+    np.testing.assert_array_equal(m["subgoal_success"][0], want)
+    assert int(m["eval_physics_faults"][0]) == 0
