@@ -33,6 +33,7 @@ from mjxa2 import cli
 
 MISSING = "missing:"   # a run argument "missing:TITLE": an empty panel holding its place (--panels)
 
+
 def curves_of(run_dir: Path, metric: str = "success") -> list[dict]:
     """One curve per grid point of a run: label, epochs, success[epochs, seeds], cap.
     ``metric`` picks the per-member metric drawn as "success" (e.g. ``low_success`` of a UOF
@@ -63,7 +64,7 @@ def curves_of(run_dir: Path, metric: str = "success") -> list[dict]:
         values = dict(zip(names, point))
         label = " ".join([run_dir.name] + [", ".join(f"{n}={fmt(v)}" for n, v in values.items())]
                          * bool(names))
-        out.append({"label": label, "run": str(run_dir), "task": cfg["task"],
+        out.append({"label": label, "run": str(run_dir), "task": cfg["task"], "metric": metric,
                     "agent": cfg.get("agent", cfg.get("experiment", "")),
                     "variant": values.get("variant", cfg.get("variant", cfg.get("mode", ""))),
                     "epochs": epochs, "hp": {k: members[idx[0]].get(k) for k in ("eta", "tau_s")},
@@ -118,8 +119,11 @@ AUTHORS_FINAL = {
 
 
 def authors_final(curve: dict) -> float | None:
-    """The authors' checkpoint score for a curve, if it has their settings (else None)."""
+    """The authors' checkpoint score for a curve, if it has their settings and is the final-goal
+    test success (else None)."""
     scores = AUTHORS_FINAL.get((curve["task"], curve["agent"]))
+    if curve.get("metric", "success") != "success":
+        return None
     hp = curve.get("hp") or {}
     if scores is None or curve["variant"] not in AUTHORS_VARIANTS:
         return None
