@@ -124,7 +124,8 @@ def make_rollout(task: uof.OptionTask, low, high, horizon: int):
     subgoal at step 0, every H steps and when the last one is reached; demonstrated episodes
     propose the chain's next subgoal instead; a proposal is tested (no low-level noise) with
     probability λ. ``goal_at`` (E,) int or None: the chain position whose subtask's low-level
-    goal at reset each episode asks for (the chain cut there; −1: the end goal)."""
+    goal each episode asks for (the chain cut there; −1: the end goal), re-read from the state
+    at every step as the authors' HAC tests do (its components track the current state)."""
     env, H, G = task.env, horizon, task.env.goal_size
     to_goal, to_action = action_maps(env)
     reset, step = jax.vmap(env.reset), jax.vmap(env.step)
@@ -136,18 +137,22 @@ def make_rollout(task: uof.OptionTask, low, high, horizon: int):
         chains = chain(s0)
         final = s0.obs["desired_goal"]
         K, rows = chains.shape[1], jnp.arange(demo.shape[0])
+        desired = lambda state: final
         if goal_at is not None:   # (E,) chain position of the desired goal, −1: the end goal
             cut = goal_at >= 0
             last = jnp.where(cut, goal_at, K - 1)
             chains = uof.cut_chains(chains, last)
-            final = jnp.where(cut[:, None], option_goals(s0)[rows, chains[rows, last]], final)
+
+            def desired(state):   # the end goal, or subtask ``last``'s goal in this state
+                return jnp.where(cut[:, None], option_goals(state)[rows, chains[rows, last]],
+                                 final)
 
         def body(carry, xs):
             state, sg, prop, ptr, age, choose, testing, done = carry
             t, k = xs
             k_h, k_l, k_t = jax.random.split(k, 3)
             obs = state.obs["observation"]
-            a_h = high.act(st_high, obs, final, k_h, high_ex)
+            a_h = high.act(st_high, obs, desired(state), k_h, high_ex)
             demo_goal = option_goals(state)[rows, chains[rows, jnp.minimum(ptr, K - 1)]]
             new_prop = jnp.where(demo[:, None], to_action(demo_goal), a_h)
             prop = jnp.where(choose[:, None], new_prop, prop)
@@ -162,7 +167,7 @@ def make_rollout(task: uof.OptionTask, low, high, horizon: int):
             age = jnp.where(choose, 1, age + 1)
             ptr = jnp.where(demo & env.goal_achieved(ag2, demo_goal), ptr + 1, ptr)
             ends = reached | (age >= H)
-            win = env.goal_achieved(ag2, final)
+            win = env.goal_achieved(ag2, desired(nxt))
             out = dict(obs=obs, ag=state.obs["achieved_goal"], action=action, goal=sg,
                        new=choose, prop=prop, testing=testing, reached=reached, ends=ends,
                        fault=jax.vmap(env.physics_fault)(nxt))

@@ -96,6 +96,25 @@ def test_every_goal_test_asks_each_subtask_goal_in_turn():
         assert float(m[name]["low_success"]) == 1.0
 
 
+def test_every_goal_test_rereads_the_goal_from_the_state():
+    """The asked-for goal is the subtask's goal in the current state at every step: a goal
+    0.3 to the walker's right of wherever it stands is never reached by walking to it (read
+    once at reset it would be, by the same walk, in most episodes)."""
+    env = _toy()
+    base = uof.chain_task(env)
+    right = jnp.array([0.3, 0.0])
+    task = base._replace(option_goals=lambda s: base.option_goals(s).at[0].set(
+        s.obs["achieved_goal"] + right))
+    walk = lambda ls, obs, g, k, ex: jnp.clip((g - obs[:, :2]) / 0.12, -1, 1)
+    walker = type("Walk", (), {"act": staticmethod(walk)})
+    to_action = hac.action_maps(env)[1]
+    high = type("Fixed", (), {"act": staticmethod(lambda hs, obs, g, k, ex: to_action(g))})
+    m = hac.make_evaluate(task, walker, high, hac.HACConfig(horizon=6, test_episodes=16,
+                                                            test_steps=20))(
+        None, None, jax.random.PRNGKey(0))
+    assert float(m["success_by_goal"][0]) == 0.0 and float(m["success_by_goal"][1]) == 1.0
+
+
 def test_a_test_episode_that_faults_after_its_goal_fails():
     """A walker whose action turns NaN once it stands on landmark B: the goal "at B" is
     achieved, then the state faults; that test episode counts as a failure."""
