@@ -460,7 +460,8 @@ def main(argv=None) -> int:
         return test_on(args)
     if args.figure is None and not args.subgoal_figure:
         args.figure = "curves.png"
-    curves = [c for r in args.runs if not r.startswith(MISSING) for c in curves_of(Path(r), args.metric)]
+    runs = [Path(r) for r in args.runs if not r.startswith(MISSING)]
+    curves = [c for r in runs for c in curves_of(r, args.metric)]
     if not curves:
         p.error("the runs have no finished epoch yet")
     if args.select:
