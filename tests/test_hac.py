@@ -96,6 +96,16 @@ def test_every_goal_test_asks_each_subtask_goal_in_turn():
         assert float(m[name]["low_success"]) == 1.0
 
 
+def _walk_and_test(task, walk):
+    """HAC's tests of a scripted low level ``walk`` under a high level that proposes the
+    desired goal itself."""
+    to_action = hac.action_maps(task.env)[1]
+    walker = type("Walk", (), {"act": staticmethod(walk)})
+    high = type("Fixed", (), {"act": staticmethod(lambda hs, obs, g, k, ex: to_action(g))})
+    cfg = hac.HACConfig(horizon=6, test_episodes=16, test_steps=20)
+    return hac.make_evaluate(task, walker, high, cfg)(None, None, jax.random.PRNGKey(0))
+
+
 def test_every_goal_test_rereads_the_goal_from_the_state():
     """The asked-for goal is the subtask's goal in the current state at every step: a goal
     0.3 to the walker's right of wherever it stands is never reached by walking to it (read
@@ -105,13 +115,7 @@ def test_every_goal_test_rereads_the_goal_from_the_state():
     right = jnp.array([0.3, 0.0])
     task = base._replace(option_goals=lambda s: base.option_goals(s).at[0].set(
         s.obs["achieved_goal"] + right))
-    walk = lambda ls, obs, g, k, ex: jnp.clip((g - obs[:, :2]) / 0.12, -1, 1)
-    walker = type("Walk", (), {"act": staticmethod(walk)})
-    to_action = hac.action_maps(env)[1]
-    high = type("Fixed", (), {"act": staticmethod(lambda hs, obs, g, k, ex: to_action(g))})
-    m = hac.make_evaluate(task, walker, high, hac.HACConfig(horizon=6, test_episodes=16,
-                                                            test_steps=20))(
-        None, None, jax.random.PRNGKey(0))
+    m = _walk_and_test(task, lambda ls, obs, g, k, ex: jnp.clip((g - obs[:, :2]) / 0.12, -1, 1))
     assert float(m["success_by_goal"][0]) == 0.0 and float(m["success_by_goal"][1]) == 1.0
 
 
@@ -124,12 +128,7 @@ def test_a_test_episode_that_faults_after_its_goal_fails():
     def walk(ls, obs, g, k, ex):
         on_b = jnp.linalg.norm(obs[:, :2] - obs[:, 4:6], axis=-1) < env.distance_threshold
         return jnp.where(on_b[:, None], jnp.nan, jnp.clip((g - obs[:, :2]) / 0.12, -1, 1))
-    walker = type("Walk", (), {"act": staticmethod(walk)})
-    to_action = hac.action_maps(env)[1]
-    high = type("Fixed", (), {"act": staticmethod(lambda hs, obs, g, k, ex: to_action(g))})
-    m = hac.make_evaluate(task, walker, high, hac.HACConfig(horizon=6, test_episodes=16,
-                                                            test_steps=20))(
-        None, None, jax.random.PRNGKey(0))
+    m = _walk_and_test(task, walk)
     # "at A" faults only where the walk to A crosses B; every "at B" episode faults
     assert float(m["success_by_goal"][0]) > 0.5
     assert float(m["success_by_goal"][1]) == 0.0 and float(m["success"]) == 0.0
