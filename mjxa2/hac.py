@@ -137,23 +137,22 @@ def make_rollout(task: uof.OptionTask, low, high, horizon: int):
         chains = chain(s0)
         final = s0.obs["desired_goal"]
         K, rows = chains.shape[1], jnp.arange(demo.shape[0])
-        desired = lambda state: final
+        desired = lambda goals: final   # goals: every subtask's goal in a state (E, I, G)
         if goal_at is not None:   # (E,) chain position of the desired goal, −1: the end goal
             cut = goal_at >= 0
             last = jnp.where(cut, goal_at, K - 1)
             chains = uof.cut_chains(chains, last)
 
-            def desired(state):   # the end goal, or subtask ``last``'s goal in this state
-                return jnp.where(cut[:, None], option_goals(state)[rows, chains[rows, last]],
-                                 final)
+            def desired(goals):   # the end goal, or subtask ``last``'s goal in that state
+                return jnp.where(cut[:, None], goals[rows, chains[rows, last]], final)
 
         def body(carry, xs):
             state, sg, prop, ptr, age, choose, testing, done = carry
             t, k = xs
             k_h, k_l, k_t = jax.random.split(k, 3)
-            obs = state.obs["observation"]
-            a_h = high.act(st_high, obs, desired(state), k_h, high_ex)
-            demo_goal = option_goals(state)[rows, chains[rows, jnp.minimum(ptr, K - 1)]]
+            obs, goals = state.obs["observation"], option_goals(state)
+            a_h = high.act(st_high, obs, desired(goals), k_h, high_ex)
+            demo_goal = goals[rows, chains[rows, jnp.minimum(ptr, K - 1)]]
             new_prop = jnp.where(demo[:, None], to_action(demo_goal), a_h)
             prop = jnp.where(choose[:, None], new_prop, prop)
             sg = jnp.where(choose[:, None], to_goal(prop), sg)
@@ -167,7 +166,7 @@ def make_rollout(task: uof.OptionTask, low, high, horizon: int):
             age = jnp.where(choose, 1, age + 1)
             ptr = jnp.where(demo & env.goal_achieved(ag2, demo_goal), ptr + 1, ptr)
             ends = reached | (age >= H)
-            win = env.goal_achieved(ag2, desired(nxt))
+            win = env.goal_achieved(ag2, desired(option_goals(nxt)))
             out = dict(obs=obs, ag=state.obs["achieved_goal"], action=action, goal=sg,
                        new=choose, prop=prop, testing=testing, reached=reached, ends=ends,
                        fault=jax.vmap(env.physics_fault)(nxt))
