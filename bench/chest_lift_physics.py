@@ -1,0 +1,130 @@
+"""Can a held block be lifted to ChestPickAndPlace's third subgoal (block and tip at the chest
+top, z 0.3, finger width 0.03) the way a learnt policy would try it? The scripted controller of
+``chest_pick_and_place`` under the default physics and under ``--substeps`` / ``--solver``
+settings:
+
+* **margin** — per subgoal, the closest the achieved goal gets to it (median over scripted
+  episodes; the threshold is 0.03) and the episodes in which it comes within the threshold;
+* **lift** — scripted until the *pick* subgoal is first achieved (as a policy in demonstration
+  mode, which is handed the next subgoal at that step), then ``steps`` steps of a fixed action:
+  straight up at z action 1 or 0.5, or straight at the chest top (the move clipped to the
+  action box, a policy's greedy line), each with finger actions −1 (squeeze), −0.6, −0.3 or
+  −0.143 (the target width 0.03: the block's own, no squeeze); the episodes whose block is
+  still between the fingers (‖tip − block‖ < 0.02) and ≥ 0.05 m up, and those that achieve
+  the third subgoal at some step of the move.
+
+    python bench/chest_lift_physics.py [--settings default,6:2/4] [--envs 48]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from mjxa2 import cli  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from uof_place_physics import physics  # noqa: E402
+
+TASK = "chest_pick_and_place"
+GRIPS = (-1.0, -0.6, -0.3, -1.0 + 0.03 / 0.035)   # the last targets the block's width (0.03)
+MOVES = ("up1", "up0.5", "to_top")
+PICK, ABOVE = 1, 2                                   # subgoal indices: open, pick, above, drop
+
+
+def margin(env, n, key):
+    """Per subgoal: median over episodes of min_t ‖ag − g_i(s_t)‖, and episodes within 0.03."""
+    def run(key):
+        s = jax.vmap(env.reset)(jax.random.split(key, n))
+
+        def body(s, _):
+            nxt = jax.vmap(env.step)(s, jax.vmap(env.scripted_action)(s))
+            g = jax.vmap(env.subgoals)(nxt)                           # (n, I, G)
+            return nxt, jnp.linalg.norm(nxt.obs["achieved_goal"][:, None] - g, axis=-1)
+        return jax.lax.scan(body, s, None, length=env.episode_length)[1]
+    d = np.asarray(jax.jit(run)(key)).min(0)                          # (n, I)
+    return {"min_distance": [round(float(v), 4) for v in np.median(d, 0)],
+            "within_threshold": [int(v) for v in (d < 0.03).sum(0)]}
+
+
+def lift(env, n, key, steps=8):
+    """Per (move, grip): episodes (of ``n``) that reached pick, whose block is still held and
+    ≥ 0.05 m up after ``steps`` steps of the move, and that achieved the third subgoal."""
+    T = env.episode_length
+    top_of = lambda st: env.top(st.info["chest_pos"])
+
+    @jax.jit
+    def run(move, grip):
+        s = jax.vmap(env.reset)(jax.random.split(key, n))
+
+        def scripted(c, _):            # until pick is achieved, then hold the state
+            s, done = c
+            nxt = jax.vmap(env.step)(s, jax.vmap(env.scripted_action)(s))
+            nxt = jax.tree.map(lambda a, b: jnp.where(
+                done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), s, nxt)
+            g = jax.vmap(env.subgoals)(nxt)[:, PICK]
+            return (nxt, done | env.goal_achieved(nxt.obs["achieved_goal"], g)), None
+        (s, picked), _ = jax.lax.scan(scripted, (s, jnp.zeros(n, bool)), None, length=T)
+        block = lambda s: jax.vmap(lambda st: env.object_pos(st.pipeline_state, "block"))(s)
+        tip = lambda s: jax.vmap(lambda st: env.tip_pos(st.pipeline_state))(s)
+        z0 = block(s)[:, 2]
+
+        def act(s):
+            straight = jnp.clip((jax.vmap(top_of)(s) - tip(s)) / env.scene.max_move, -1, 1)
+            up = jnp.zeros_like(straight).at[:, 2].set(jnp.where(move == 1, 0.5, 1.0))
+            xyz = jnp.where(move == 2, straight, up)
+            return jnp.concatenate([xyz, jnp.full((n, 1), grip)], 1)
+
+        def body(c, _):
+            s, hit = c
+            nxt = jax.vmap(env.step)(s, act(s))
+            g = jax.vmap(env.subgoals)(nxt)[:, ABOVE]
+            return (nxt, hit | env.goal_achieved(nxt.obs["achieved_goal"], g)), None
+        (s, hit), _ = jax.lax.scan(body, (s, jnp.zeros(n, bool)), None, length=steps)
+        held = (jnp.linalg.norm(tip(s) - block(s), axis=-1) < 0.02) & (block(s)[:, 2] > z0 + 0.05)
+        return jnp.sum(picked), jnp.sum(picked & held), jnp.sum(picked & hit)
+    out = []
+    for m, name in enumerate(MOVES):
+        for g in GRIPS:
+            picked, held, hit = map(int, run(jnp.int32(m), jnp.float32(g)))
+            out.append({"move": name, "grip": round(g, 3), "picked": picked, "held_up": held,
+                        "above_chest_reached": hit})
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--settings", default="default,6:2/4",
+                   help="comma-separated: default, SUBSTEPS:IT/LS, kpKP, SUBSTEPS:IT/LS+kpKP")
+    p.add_argument("--envs", type=int, default=48)
+    p.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
+    a = p.parse_args(argv)
+    try:
+        settings = {setting: physics(setting) for setting in a.settings.split(",")}
+    except ValueError:
+        p.error(f"--settings takes default, SUBSTEPS:IT/LS, kpKP or SUBSTEPS:IT/LS+kpKP, "
+                f"comma-separated (e.g. default,6:2/4), got {a.settings!r}")
+    recs = []
+    path = Path(a.out) / f"chest_lift_physics_{jax.default_backend()}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    for setting, phys in settings.items():
+        env = cli.make_env({"task": TASK, "physics": phys})
+        key = jax.random.PRNGKey(0)
+        rec = {"task": TASK, "setting": setting, "envs": a.envs,
+               "margin": margin(env, a.envs, key), "lift": lift(env, a.envs, key)}
+        recs.append(rec)
+        print(json.dumps(rec), flush=True)
+        path.write_text(json.dumps(recs, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
