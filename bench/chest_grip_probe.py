@@ -1,0 +1,140 @@
+"""What does a trained ChestPickAndPlace policy do with a held block? For every member of a run's
+checkpoint, greedy (test-policy) episodes:
+
+* **chain** — the demonstration-mode test of the loop (subgoals handed over in order as each is
+  achieved, no exploration): per subgoal, the episodes that reach it, and while the third subgoal
+  (block and tip at the chest top) is in force: the policy's mean finger action, the share of
+  its steps with a finger action ≤ −0.3 (what a straight lift needs to hold the block,
+  ``bench/chest_lift_physics.py``), the share of those steps with the block still between the
+  fingers (‖tip − block‖ < 0.02) and the highest the block gets above the table;
+* **handoff** — the scripted controller until *pick* is achieved (a firm grasp, finger action
+  −1), then the policy with the third subgoal for ``--steps`` steps: the same numbers, and the
+  episodes whose block is still held at the end and those that achieve the third subgoal.
+
+    python bench/chest_grip_probe.py RUN [--episodes 30] [--steps 20] [--out FILE.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from mjxa2 import cli, io, loop, sweep  # noqa: E402
+from mjxa2.agents import make as make_agent  # noqa: E402
+
+PICK, ABOVE = 1, 2
+TABLE_Z = 0.175     # a block's centre on the table
+
+
+def _summary(grip, held, block_z, mask):
+    """Means over the (episode, step) entries of ``mask``."""
+    n = max(int(mask.sum()), 1)
+    rise = np.where(mask, block_z - TABLE_Z, -np.inf).max(axis=-1)
+    seen = mask.any(axis=-1)
+    return {"steps": int(mask.sum()),
+            "mean_finger_action": round(float((grip * mask).sum() / n), 3),
+            "finger_action_le_-0.3": round(float(((grip <= -0.3) & mask).sum() / n), 3),
+            "block_held": round(float((held & mask).sum() / n), 3),
+            "median_max_block_rise": round(float(np.median(rise[seen])), 4) if seen.any() else None}
+
+
+def probe(env, agent, agent_state, key, E, steps):
+    I, T = env.num_subgoals, env.episode_length
+    rollout = loop.make_rollout(env, agent)
+    sub = jax.vmap(env.subgoals)
+
+    def parts(ag):
+        block, tip, width = ag[..., 1:4], ag[..., 4:7], ag[..., 7]
+        return (jnp.linalg.norm(tip - block, axis=-1) < 0.02) & (width < 0.036), block[..., 2]
+
+    @jax.jit
+    def chain(agent_state):
+        ro = rollout(agent_state, key, jnp.ones(E, bool), jnp.zeros(E, jnp.int32))
+        held, bz = parts(ro.achieved_goal[:, 1:])
+        valid = jnp.arange(T)[None] < ro.length[:, None]
+        reached = (ro.last_idx[:, None] > jnp.arange(I)[None]).at[:, I - 1].set(ro.reached_final)
+        return ro.action[..., 3], held, bz, valid & (ro.goal_idx == ABOVE), reached
+
+    @jax.jit
+    def handoff(agent_state):
+        k_reset, k_act = jax.random.split(key)
+        s = jax.vmap(env.reset)(jax.random.split(k_reset, E))
+
+        def scripted(c, _):
+            s, done = c
+            nxt = jax.vmap(env.step)(s, jax.vmap(env.scripted_action)(s))
+            nxt = loop._where_tree(~done, nxt, s)
+            hit = env.goal_achieved(nxt.obs["achieved_goal"], sub(nxt)[:, PICK])
+            return (nxt, done | hit), None
+        (s, picked), _ = jax.lax.scan(scripted, (s, jnp.zeros(E, bool)), None, length=T)
+
+        def body(c, k):
+            s, hit = c
+            a = agent.act(agent_state, s.obs["observation"], sub(s)[:, ABOVE], k, None)
+            nxt = jax.vmap(env.step)(s, a)
+            ag = nxt.obs["achieved_goal"]
+            held, bz = parts(ag)
+            hit = hit | env.goal_achieved(ag, sub(nxt)[:, ABOVE])
+            return (nxt, hit), (a[:, 3], held, bz)
+        (s, hit), (grip, held, bz) = jax.lax.scan(body, (s, jnp.zeros(E, bool)),
+                                                  jax.random.split(k_act, steps))
+        return picked, hit, grip.T, held.T, bz.T
+
+    grip, held, bz, mask, reached = map(np.asarray, chain(agent_state))
+    out = {"chain": {"reached": [int(v) for v in reached.sum(0)],
+                     "while_above_chest": _summary(grip, held, bz, mask)}}
+    picked, hit, grip, held, bz = map(np.asarray, handoff(agent_state))
+    mask = np.broadcast_to(picked[:, None], grip.shape)
+    out["handoff"] = {"picked": int(picked.sum()), "above_chest_reached": int((hit & picked).sum()),
+                      "held_at_end": int((held[:, -1] & picked).sum()),
+                      "steps": _summary(grip, held, bz, mask)}
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("run")
+    p.add_argument("--episodes", type=int, default=30)
+    p.add_argument("--steps", type=int, default=20)
+    p.add_argument("--out", default=None, help="JSON file (default: RUN/grip_probe.json)")
+    a = p.parse_args(argv)
+    run = Path(a.run)
+    if not io.has_checkpoint(run):
+        p.error(f"{run} has no checkpoint ({io.CHECKPOINT})")
+    cfg = io.load_config(run)
+    if cfg.get("task") != "chest_pick_and_place":
+        p.error(f"{run} is a {cfg.get('task')} run; this probe takes chest_pick_and_place runs")
+    if a.episodes < 1 or a.steps < 1:
+        p.error("--episodes and --steps must be >= 1")
+    env = cli.make_env(cfg)
+    agent = make_agent(cfg["agent"], env)
+    fields = {f.name for f in dataclasses.fields(loop.RunConfig)}
+    run_cfg = loop.RunConfig(**{k: v for k, v in cfg["run"].items() if k in fields})
+    init, _ = loop.vmapped(env, agent, run_cfg)
+    template = jax.eval_shape(init, *sweep.member_inputs(cfg["members"]))
+    state = io.load_checkpoint(run, template)
+    epoch = int(np.asarray(state.epoch)[0])
+    recs = []
+    for m, member in enumerate(cfg["members"]):
+        agent_state = jax.tree.map(lambda x: x[m], state.agent)
+        rec = {"member": member, "epoch": epoch,
+               **probe(env, agent, agent_state, jax.random.PRNGKey(0), a.episodes, a.steps)}
+        recs.append(rec)
+        print(json.dumps(rec), flush=True)
+    path = Path(a.out) if a.out else run / "grip_probe.json"
+    path.write_text(json.dumps(recs, indent=1) + "\n")
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
