@@ -2,11 +2,14 @@
 checkpoint, greedy (test-policy) episodes:
 
 * **chain** — the demonstration-mode test of the loop (subgoals handed over in order as each is
-  achieved, no exploration): per subgoal, the episodes that reach it, and while the third subgoal
-  (block and tip at the chest top) is in force: the policy's mean finger action, the share of
-  its steps with a finger action ≤ −0.3 (what a straight lift needs to hold the block,
-  ``bench/chest_lift_physics.py``), the share of those steps with the block still between the
-  fingers (‖tip − block‖ < 0.02) and the highest the block gets above the table;
+  achieved, no exploration): per subgoal, the episodes that reach it; where the tip and the
+  fingers are when the third subgoal (block and tip at the chest top) is handed over (median
+  ‖tip − block‖, its z part, |x| and |y| parts — the fingers close along y — and the finger
+  width); and while it is in force, the
+  policy's mean finger action, the share of its steps with a finger action ≤ −0.3 (what a
+  straight lift needs to hold the block, ``bench/chest_lift_physics.py``), the share with the
+  block between the fingers (‖tip − block‖ < 0.02, width < 0.036) and the highest the block
+  gets above the table;
 * **handoff** — the scripted controller until *pick* is achieved (a firm grasp, finger action
   −1), then the policy with the third subgoal for ``--steps`` steps: the same numbers, and the
   episodes whose block is still held at the end and those that achieve the third subgoal.
@@ -62,7 +65,10 @@ def probe(env, agent, agent_state, key, E, steps):
         held, bz = parts(ro.achieved_goal[:, 1:])
         valid = jnp.arange(T)[None] < ro.length[:, None]
         reached = (ro.last_idx[:, None] > jnp.arange(I)[None]).at[:, I - 1].set(ro.reached_final)
-        return ro.action[..., 3], held, bz, valid & (ro.goal_idx == ABOVE), reached
+        above = valid & (ro.goal_idx == ABOVE)
+        ag0 = ro.achieved_goal[jnp.arange(E), jnp.argmax(above, axis=1)]   # at the handover
+        gap = ag0[:, 4:7] - ag0[:, 1:4]
+        return ro.action[..., 3], held, bz, above, reached, gap, ag0[:, 7]
 
     @jax.jit
     def handoff(agent_state):
@@ -89,8 +95,15 @@ def probe(env, agent, agent_state, key, E, steps):
                                                   jax.random.split(k_act, steps))
         return picked, hit, grip.T, held.T, bz.T
 
-    grip, held, bz, mask, reached = map(np.asarray, chain(agent_state))
+    grip, held, bz, mask, reached, gap, width = map(np.asarray, chain(agent_state))
+    handed = mask.any(axis=1)
+    med = lambda x: round(float(np.median(x[handed])), 4) if handed.any() else None
     out = {"chain": {"reached": [int(v) for v in reached.sum(0)],
+                     "at_handover": {"tip_block_distance": med(np.linalg.norm(gap, axis=-1)),
+                                     "tip_above_block": med(gap[:, 2]),
+                                     "tip_block_abs_x": med(np.abs(gap[:, 0])),
+                                     "tip_block_abs_y": med(np.abs(gap[:, 1])),
+                                     "finger_width": med(width)},
                      "while_above_chest": _summary(grip, held, bz, mask)}}
     picked, hit, grip, held, bz = map(np.asarray, handoff(agent_state))
     mask = np.broadcast_to(picked[:, None], grip.shape)

@@ -11,7 +11,13 @@ settings:
   action box, a policy's greedy line), each with finger actions −1 (squeeze), −0.6, −0.3 or
   −0.143 (the target width 0.03: the block's own, no squeeze); the episodes whose block is
   still between the fingers (‖tip − block‖ < 0.02) and ≥ 0.05 m up, and those that achieve
-  the third subgoal at some step of the move.
+  the third subgoal at some step of the move;
+* **off_centre_grasp** — the fingers put around the resting block with the tip ``dx`` off its
+  centre along x (across the closing direction, 0 … 2 cm) or ``dz`` above it (0 … 2 cm): the
+  *pick* subgoal's 0.03 threshold admits such grasps, and trained policies make them
+  (``bench/chest_grip_probe.py``); closed 3 steps (finger action −1 or −0.6), then 4 steps
+  straight up at z action 1: the episodes whose block is ≥ 0.03 m up and still where it was
+  grasped (within 0.015 m relative to the tip).
 
     python bench/chest_lift_physics.py [--settings default,6:2/4] [--envs 48]
 """
@@ -37,6 +43,8 @@ from uof_place_physics import physics  # noqa: E402
 TASK = "chest_pick_and_place"
 GRIPS = (-1.0, -0.6, -0.3, -1.0 + 0.03 / 0.035)   # the last targets the block's width (0.03)
 MOVES = ("up1", "up0.5", "to_top")
+OFFSETS = tuple((0.0, dz) for dz in (0.0, 0.01, 0.015, 0.0175, 0.0185, 0.02)) + tuple(
+    (dx, 0.0) for dx in (0.005, 0.01, 0.0125, 0.015, 0.0175, 0.02))   # (dx, dz)
 PICK, ABOVE = 1, 2                                   # subgoal indices: open, pick, above, drop
 
 
@@ -100,6 +108,33 @@ def lift(env, n, key, steps=8):
     return out
 
 
+def off_centre_grasp(env, n, key, close=3, steps=4):
+    """Per (grip, dx, dz): episodes (of ``n``) whose block, grasped with the tip at its centre
+    + (dx, 0, dz), is ≥ 0.03 m up and where it was grasped after ``steps`` steps straight up."""
+    ga = env._gripper_qpos
+    block = lambda s: jax.vmap(lambda st: env.object_pos(st.pipeline_state, "block"))(s)
+    tip = lambda s: jax.vmap(lambda st: env.tip_pos(st.pipeline_state))(s)
+
+    @jax.jit
+    def run(grip, dx, dz):
+        s = jax.vmap(env.reset)(jax.random.split(key, n))
+
+        def put(st):
+            b = env.object_pos(st.pipeline_state, "block")
+            qpos = st.pipeline_state.qpos.at[ga:ga + 3].set(b + jnp.array([dx, 0.0, dz]))
+            return st.replace(pipeline_state=env.physics_reset(qpos))
+        s = jax.vmap(put)(s)
+        z0, grasp = block(s)[:, 2], tip(s) - block(s)
+        a = jnp.zeros((n, env.action_size)).at[:, -1].set(grip)
+        s = jax.lax.fori_loop(0, close, lambda i, s: jax.vmap(env.step)(s, a), s)
+        s = jax.lax.fori_loop(0, steps, lambda i, s: jax.vmap(env.step)(s, a.at[:, 2].set(1.0)), s)
+        kept = jnp.linalg.norm(tip(s) - block(s) - grasp, axis=-1) < 0.015
+        return jnp.sum(kept & (block(s)[:, 2] > z0 + 0.03))
+    return [{"grip": g, "dx": dx, "dz": dz,
+             "held": int(run(jnp.float32(g), jnp.float32(dx), jnp.float32(dz)))}
+            for g in (-1.0, -0.6) for dx, dz in OFFSETS]
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--settings", default="default,6:2/4",
@@ -119,7 +154,8 @@ def main(argv=None) -> int:
         env = cli.make_env({"task": TASK, "physics": phys})
         key = jax.random.PRNGKey(0)
         rec = {"task": TASK, "setting": setting, "envs": a.envs,
-               "margin": margin(env, a.envs, key), "lift": lift(env, a.envs, key)}
+               "margin": margin(env, a.envs, key), "lift": lift(env, a.envs, key),
+               "off_centre_grasp": off_centre_grasp(env, a.envs, key)}
         recs.append(rec)
         print(json.dumps(rec), flush=True)
         path.write_text(json.dumps(recs, indent=1) + "\n")
