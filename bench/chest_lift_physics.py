@@ -19,12 +19,15 @@ settings:
   straight up at z action 1: the episodes whose block is ≥ 0.03 m up and still where it was
   grasped (within 0.015 m relative to the tip).
 
-    python bench/chest_lift_physics.py [--settings default,6:2/4] [--envs 48]
+A setting ``…+padDX`` gives each finger two capsules at x = ±DX (``SceneConfig.finger_pad_dx``).
+
+    python bench/chest_lift_physics.py [--settings default,6:2/4,pad0.0125] [--envs 48]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -35,6 +38,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
+import envs_mjx  # noqa: E402
 from mjxa2 import cli  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -46,6 +50,18 @@ MOVES = ("up1", "up0.5", "to_top")
 OFFSETS = tuple((0.0, dz) for dz in (0.0, 0.01, 0.015, 0.0175, 0.0185, 0.02)) + tuple(
     (dx, 0.0) for dx in (0.005, 0.01, 0.0125, 0.015, 0.0175, 0.02))   # (dx, dz)
 PICK, ABOVE = 1, 2                                   # subgoal indices: open, pick, above, drop
+
+
+def setting_of(setting: str):
+    """``[PHYSICS][+padDX]`` → (the run config's ``physics``, ``finger_pad_dx``); ``padDX``
+    alone keeps the default physics. ValueError on anything else."""
+    parts = setting.split("+")
+    pads = [x for x in parts if x.startswith("pad")]
+    rest = "+".join(x for x in parts if not x.startswith("pad")) or "default"
+    pad = float(pads[-1][3:]) if pads else 0.0
+    if len(pads) > 1 or not 0 <= pad < 0.05:
+        raise ValueError(f"bad pad in {setting!r}")
+    return physics(rest), pad
 
 
 def margin(env, n, key):
@@ -143,15 +159,17 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
     a = p.parse_args(argv)
     try:
-        settings = {setting: physics(setting) for setting in a.settings.split(",")}
+        settings = {setting: setting_of(setting) for setting in a.settings.split(",")}
     except ValueError:
-        p.error(f"--settings takes default, SUBSTEPS:IT/LS, kpKP or SUBSTEPS:IT/LS+kpKP, "
-                f"comma-separated (e.g. default,6:2/4), got {a.settings!r}")
+        p.error(f"--settings takes default, SUBSTEPS:IT/LS, kpKP, padDX or such parts joined "
+                f"by + (e.g. default,6:2/4,pad0.0125), comma-separated, got {a.settings!r}")
     recs = []
     path = Path(a.out) / f"chest_lift_physics_{jax.default_backend()}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
-    for setting, phys in settings.items():
+    for setting, (phys, pad) in settings.items():
         env = cli.make_env({"task": TASK, "physics": phys})
+        if pad:
+            env = envs_mjx.make(TASK, scene=dataclasses.replace(env.scene, finger_pad_dx=pad))
         key = jax.random.PRNGKey(0)
         rec = {"task": TASK, "setting": setting, "envs": a.envs,
                "margin": margin(env, a.envs, key), "lift": lift(env, a.envs, key),

@@ -79,6 +79,10 @@ class SceneConfig:
     finger_max: float = FINGER_MAX
     """pad distance from the centre when fully open (m); the finger width lies in
     [0, 2 · finger_max]. The UOF stacking tasks use 0.05 (thesis 5.3.2: width in [0, 0.1])"""
+    finger_pad_dx: float = 0.0
+    """0: each finger is one vertical capsule (the default); > 0: two, at x = ±finger_pad_dx,
+    a pad wide along x like the authors' box fingers (an experiment: an off-centre grasp that
+    one capsule touches at the block's corner, ``bench/chest_lift_physics.py``)"""
     impl: str = "jax"
     """MJX implementation passed to ``mjx.put_model``: ``jax``, or ``warp`` (MuJoCo Warp,
     needs warp-lang and a GPU; an experiment for the latency-bound loop, not yet validated)"""
@@ -130,6 +134,13 @@ def scene_xml(objects: str, cfg: SceneConfig, extra: str = "") -> str:
     r = FINGER_RADIUS
     finger = (f'type="capsule" size="{r} 0.015" mass="0.02" rgba="0.3 0.3 0.3 1" '
               f'contype="{FINGER}" conaffinity="{OBJECT}" friction="1 0.005 0.0001"')
+    dx = cfg.finger_pad_dx
+
+    def pads(name, y):
+        if dx <= 0:
+            return f'<geom name="{name}" pos="0 {y} 0.01" {finger}/>'
+        return "".join(f'<geom name="{name}{k}" pos="{x} {y} 0.01" {finger}/>'
+                       for k, x in (("", -dx), ("_2", dx)))
     return f"""
 <mujoco model="mjxa2_gripper">
   <compiler angle="radian" autolimits="true"/>
@@ -153,12 +164,12 @@ def scene_xml(objects: str, cfg: SceneConfig, extra: str = "") -> str:
       <body name="finger_l">
         <joint name="finger_l" type="slide" axis="0 1 0" range="0 {cfg.finger_max}" damping="5"
                armature="0.001"/>
-        <geom name="finger_l" pos="0 {r} 0.01" {finger}/>
+        {pads("finger_l", r)}
       </body>
       <body name="finger_r">
         <joint name="finger_r" type="slide" axis="0 -1 0" range="0 {cfg.finger_max}" damping="5"
                armature="0.001"/>
-        <geom name="finger_r" pos="0 {-r} 0.01" {finger}/>
+        {pads("finger_r", -r)}
       </body>
     </body>
     {objects}

@@ -161,3 +161,26 @@ def test_physics_fault_flags_corrupted_state(task):
     d = one.pipeline_state
     bad = one.replace(pipeline_state=d.replace(qpos=d.qpos.at[env._block_qpos].set(jnp.nan)))
     assert bool(env.physics_fault(bad))
+
+
+def test_finger_pads_option_builds_two_capsules_per_finger():
+    """``SceneConfig.finger_pad_dx`` > 0 puts two capsules per finger at x = ±dx (the wide-pad
+    experiment of bench/chest_lift_physics.py); the default keeps one, at x = 0."""
+    import dataclasses
+
+    def finger_geoms(env):
+        m = env.mj_model
+        out = {}
+        for f in ("finger_l", "finger_r"):
+            body = m.body(f).id
+            out[f] = sorted(round(float(m.geom_pos[g, 0]), 4)
+                            for g in range(m.ngeom) if m.geom_bodyid[g] == body)
+        return out
+
+    base = envs_mjx.default_config("chest_pick_and_place").scene
+    plain = envs_mjx.make("chest_pick_and_place")
+    wide = envs_mjx.make("chest_pick_and_place",
+                         scene=dataclasses.replace(base, finger_pad_dx=0.0125))
+    assert finger_geoms(plain) == {"finger_l": [0.0], "finger_r": [0.0]}
+    assert finger_geoms(wide) == {"finger_l": [-0.0125, 0.0125], "finger_r": [-0.0125, 0.0125]}
+    assert wide.mj_model.ngeom == plain.mj_model.ngeom + 2
