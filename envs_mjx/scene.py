@@ -101,13 +101,14 @@ def parse_solver(text: str) -> tuple[int, int]:
 
 def with_physics(cfg: SceneConfig, substeps: int | None = None,
                  solver: tuple[int, int] | None = None,
-                 finger_kp: float | None = None) -> SceneConfig:
+                 finger_kp: float | None = None,
+                 finger_pad_dx: float | None = None) -> SceneConfig:
     """``cfg`` with ``substeps`` physics steps per control step (the control period kept, so the
     timestep becomes period / substeps) and / or ``solver`` = (iterations, ls_iterations).
     At 0.04 s: 6 substeps (0.00667 s) solve the scripted tasks as 10 do, 5 (0.008 s) go unstable
     (``bench/solver_settings.py``). ``finger_kp``: the fingers' actuator gain (at 0.004 s, 1000
     is stable with the 0.02 kg fingers, 3000 is not; at 0.00667 s, 1000 is not either:
-    ``bench/uof_place_physics.py``)."""
+    ``bench/uof_place_physics.py``). ``finger_pad_dx``: two capsules per finger at x = ±dx."""
     if substeps is not None:
         period = cfg.timestep * cfg.substeps
         cfg = dataclasses.replace(cfg, substeps=substeps, timestep=period / substeps)
@@ -115,6 +116,8 @@ def with_physics(cfg: SceneConfig, substeps: int | None = None,
         cfg = dataclasses.replace(cfg, iterations=solver[0], ls_iterations=solver[1])
     if finger_kp is not None:
         cfg = dataclasses.replace(cfg, finger_kp=float(finger_kp))
+    if finger_pad_dx is not None:
+        cfg = dataclasses.replace(cfg, finger_pad_dx=float(finger_pad_dx))
     return cfg
 
 

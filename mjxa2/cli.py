@@ -23,43 +23,53 @@ def fail(prog: str, message: str):
 
 def add_physics_options(p: argparse.ArgumentParser) -> None:
     """``--substeps`` and ``--solver``: cheaper physics for the gripper tasks; ``--finger-kp``:
-    stiffer fingers."""
+    stiffer fingers; ``--finger-pad``: two capsules per finger (wide pads)."""
     p.add_argument("--substeps", type=int, default=None,
                    help="gripper tasks: physics steps per 0.04 s control step (default 10)")
     p.add_argument("--solver", default=None, metavar="IT/LS",
                    help="gripper tasks: solver / line-search iterations (default 4/8)")
     p.add_argument("--finger-kp", type=float, default=None, metavar="KP",
                    help="gripper tasks: finger position-actuator gain, N/m (default 300)")
+    p.add_argument("--finger-pad", type=float, default=None, metavar="DX",
+                   help="gripper tasks: two capsules per finger at x = ±DX m, a pad wide "
+                        "along x (default: one capsule)")
 
 
 def physics_options(args, task: str, prog: str) -> dict | None:
-    """The run config's ``physics`` (``{"substeps", "solver"[, "finger_kp"]}``) from
-    ``--substeps`` / ``--solver`` / ``--finger-kp``, or None; bad values exit with code 2
-    before anything is compiled."""
-    kp = args.finger_kp
-    if args.substeps is None and args.solver is None and kp is None:
+    """The run config's ``physics`` (``{"substeps", "solver"[, "finger_kp"][,
+    "finger_pad_dx"]}``) from ``--substeps`` / ``--solver`` / ``--finger-kp`` / ``--finger-pad``,
+    or None; bad values exit with code 2 before anything is compiled."""
+    kp, pad = args.finger_kp, args.finger_pad
+    if args.substeps is None and args.solver is None and kp is None and pad is None:
         return None
     import envs_mjx
     from envs_mjx import scene
     if not hasattr(envs_mjx.default_config(task), "scene"):
         gripper = [n for n in envs_mjx.names() if hasattr(envs_mjx.default_config(n), "scene")]
-        fail(prog, f"--substeps / --solver / --finger-kp apply to the gripper tasks; valid: "
+        fail(prog, f"--substeps / --solver / --finger-kp / --finger-pad apply to the gripper "
+                   f"tasks; valid: "
                    f"{', '.join(gripper)}")
     if args.substeps is not None and args.substeps < 1:
         fail(prog, f"--substeps must be >= 1, got {args.substeps}")
     if kp is not None and not kp > 0:
         fail(prog, f"--finger-kp must be > 0 (N/m), got {kp}")
+    if pad is not None and not 0 < pad <= 0.03:
+        fail(prog, f"--finger-pad must be in (0, 0.03] m, got {pad}")
     try:
         solver = None if args.solver is None else scene.parse_solver(args.solver)
     except ValueError as e:
         fail(prog, str(e))
     physics = {"substeps": args.substeps, "solver": solver}
-    return physics if kp is None else {**physics, "finger_kp": kp}
+    if kp is not None:
+        physics["finger_kp"] = kp
+    if pad is not None:
+        physics["finger_pad_dx"] = pad
+    return physics
 
 
 def make_env(config: dict, **overrides):
     """The run's task, with its ``physics`` overrides (``--substeps``, ``--solver``,
-    ``--finger-kp``) if any; ``overrides``: more task-config fields (e.g. ``episode_length``)."""
+    ``--finger-kp``, ``--finger-pad``) if any; ``overrides``: more task-config fields (e.g. ``episode_length``)."""
     import envs_mjx
 
     physics = config.get("physics")
@@ -68,7 +78,7 @@ def make_env(config: dict, **overrides):
     from envs_mjx import scene
     cfg = scene.with_physics(envs_mjx.default_config(config["task"]).scene, physics["substeps"],
                              physics["solver"] and tuple(physics["solver"]),
-                             physics.get("finger_kp"))
+                             physics.get("finger_kp"), physics.get("finger_pad_dx"))
     return envs_mjx.make(config["task"], scene=cfg, **overrides)
 
 

@@ -88,6 +88,7 @@ def test_bad_input(capsys, argv, match):
     (["hac", "--grid", "sample=1,0"], "hac has no option segments"),
     (["uof", "--substeps", "0"], "--substeps must be >= 1"),
     (["uof", "--finger-kp", "0"], "--finger-kp must be > 0"),
+    (["uof", "--finger-pad", "0.05"], "--finger-pad must be in (0, 0.03]"),
     (["hac", "--solver", "2"], "--solver takes IT/LS"),
 ])
 def test_uof_bad_input(capsys, argv, match):
@@ -109,6 +110,10 @@ def test_uof_physics_options_reach_the_env():
     env = cli.make_env(config)
     assert (env.scene.finger_kp, env.scene.substeps) == (1000.0, 10)
     assert np.allclose(env.mj_model.actuator_gainprm[:2, 0], 1000.0)   # both fingers' kp
+    config = cli_uof.validate(cli_uof.build_parser().parse_args(["--finger-pad", "0.0125"]))
+    assert config["physics"] == {"substeps": None, "solver": None, "finger_pad_dx": 0.0125}
+    m = cli.make_env(config).mj_model
+    assert sum(m.geom_bodyid[g] == m.body("finger_l").id for g in range(m.ngeom)) == 2
 
 
 def test_uof_goal_and_row_rules_are_member_parameters():
