@@ -19,7 +19,7 @@ settings:
   straight up at z action 1: the episodes whose block is ≥ 0.03 m up and still where it was
   grasped (within 0.015 m relative to the tip).
 
-A setting ``…+padDX`` gives each finger two capsules at x = ±DX (``SceneConfig.finger_pad_dx``).
+A setting ``…+padDX`` gives each finger two capsules at x = ±DX (``train.py --finger-pad DX``).
 
     python bench/chest_lift_physics.py [--settings default,6:2/4,pad0.0125] [--envs 48]
 """
@@ -27,7 +27,6 @@ A setting ``…+padDX`` gives each finger two capsules at x = ±DX (``SceneConfi
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -38,7 +37,6 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-import envs_mjx  # noqa: E402
 from mjxa2 import cli  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -52,16 +50,18 @@ OFFSETS = tuple((0.0, dz) for dz in (0.0, 0.01, 0.015, 0.0175, 0.0185, 0.02)) + 
 PICK, ABOVE = 1, 2                                   # subgoal indices: open, pick, above, drop
 
 
-def setting_of(setting: str):
-    """``[PHYSICS][+padDX]`` → (the run config's ``physics``, ``finger_pad_dx``); ``padDX``
-    alone keeps the default physics. ValueError on anything else."""
+def setting_of(setting: str) -> dict | None:
+    """``[PHYSICS][+padDX]`` → the run config's ``physics`` (``padDX``: ``finger_pad_dx``, as
+    ``train.py --finger-pad DX``; alone it keeps the default physics). ValueError else."""
     parts = setting.split("+")
     pads = [x for x in parts if x.startswith("pad")]
-    rest = "+".join(x for x in parts if not x.startswith("pad")) or "default"
-    pad = float(pads[-1][3:]) if pads else 0.0
-    if len(pads) > 1 or not 0 <= pad < 0.05:
+    phys = physics("+".join(x for x in parts if not x.startswith("pad")) or "default")
+    if not pads:
+        return phys
+    pad = float(pads[-1][3:])
+    if len(pads) > 1 or not 0 < pad <= 0.03:
         raise ValueError(f"bad pad in {setting!r}")
-    return physics(rest), pad
+    return {"substeps": None, "solver": None, **(phys or {}), "finger_pad_dx": pad}
 
 
 def margin(env, n, key):
@@ -154,7 +154,8 @@ def off_centre_grasp(env, n, key, close=3, steps=4):
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--settings", default="default,6:2/4",
-                   help="comma-separated: default, SUBSTEPS:IT/LS, kpKP, SUBSTEPS:IT/LS+kpKP")
+                   help="comma-separated: default, SUBSTEPS:IT/LS, kpKP, padDX, or parts "
+                        "joined by + (e.g. 6:2/4+pad0.0125)")
     p.add_argument("--envs", type=int, default=48)
     p.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
     a = p.parse_args(argv)
@@ -166,10 +167,8 @@ def main(argv=None) -> int:
     recs = []
     path = Path(a.out) / f"chest_lift_physics_{jax.default_backend()}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
-    for setting, (phys, pad) in settings.items():
+    for setting, phys in settings.items():
         env = cli.make_env({"task": TASK, "physics": phys})
-        if pad:
-            env = envs_mjx.make(TASK, scene=dataclasses.replace(env.scene, finger_pad_dx=pad))
         key = jax.random.PRNGKey(0)
         rec = {"task": TASK, "setting": setting, "envs": a.envs,
                "margin": margin(env, a.envs, key), "lift": lift(env, a.envs, key),
