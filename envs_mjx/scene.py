@@ -13,9 +13,9 @@ gripper tip and a finger width.
   ``(a[3] + 1) / 2 · 0.035``, so the finger width (pad to pad) lies in [0, 0.07] and reads
   0.03 when a block is held. The gripper's origin is the grasp centre ("tip").
 * **Geoms chosen for MJX speed**: the table is a plane (plane–box is the cheapest box
-  contact), fingers are capsules (capsule–box, not the costly box–box), blocks stay boxes (flat
-  faces for stacking). contype/conaffinity bits keep the candidate pairs to the ones that
-  matter: 1 static (table, chest walls), 2 movable objects, 4 fingers; fingers touch objects
+  contact), fingers are capsules (capsule–box, not the costly box–box; one per finger, two
+  with ``finger_pad_dx``), blocks stay boxes (flat faces for stacking). contype/conaffinity
+  bits keep the candidate pairs to the ones that matter: 1 static (table, chest walls), 2 movable objects, 4 fingers; fingers touch objects
   only (the workspace floor keeps them off the table), the gripper body touches nothing.
 * **Options**: timestep 0.004 s × 10 substeps = 0.04 s per control step, Fetch's control
   period (0.002 × 20); 0.004 s holds grasps and stacks as well as 0.002 s (DESIGN.md) at half
