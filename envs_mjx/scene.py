@@ -15,8 +15,9 @@ gripper tip and a finger width.
 * **Geoms chosen for MJX speed**: the table is a plane (plane–box is the cheapest box
   contact), fingers are capsules (capsule–box, not the costly box–box; one per finger, two
   with ``finger_pad_dx``), blocks stay boxes (flat faces for stacking). contype/conaffinity
-  bits keep the candidate pairs to the ones that matter: 1 static (table, chest walls), 2 movable objects, 4 fingers; fingers touch objects
-  only (the workspace floor keeps them off the table), the gripper body touches nothing.
+  bits keep the candidate pairs to the ones that matter: 1 static (table, chest walls), 2
+  movable objects, 4 fingers; fingers touch objects only (the workspace floor keeps them off
+  the table), the gripper body touches nothing.
 * **Options**: timestep 0.004 s × 10 substeps = 0.04 s per control step, Fetch's control
   period (0.002 × 20); 0.004 s holds grasps and stacks as well as 0.002 s (DESIGN.md) at half
   the physics cost. 5 substeps (0.02 s) were tried: at ``max_move`` 0.05 m the weld cannot follow
