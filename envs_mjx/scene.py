@@ -83,7 +83,8 @@ class SceneConfig:
     finger_pad_dx: float = 0.0
     """0: each finger is one vertical capsule (the default); > 0: two, at x = ±finger_pad_dx,
     a pad wide along x like the authors' box fingers (an experiment: an off-centre grasp that
-    one capsule touches at the block's corner, ``bench/chest_lift_physics.py``)"""
+    one capsule touches at the block's corner, ``bench/chest_lift_physics.py``). GAM's contact
+    reads (``hook_manip.finger_geoms``) and grasp checks (``mjxa2/grasping.py``) assume one."""
     impl: str = "jax"
     """MJX implementation passed to ``mjx.put_model``: ``jax``, or ``warp`` (MuJoCo Warp,
     needs warp-lang and a GPU; an experiment for the latency-bound loop, not yet validated)"""

@@ -47,8 +47,7 @@ def physics_options(args, task: str, prog: str) -> dict | None:
     if not hasattr(envs_mjx.default_config(task), "scene"):
         gripper = [n for n in envs_mjx.names() if hasattr(envs_mjx.default_config(n), "scene")]
         fail(prog, f"--substeps / --solver / --finger-kp / --finger-pad apply to the gripper "
-                   f"tasks; valid: "
-                   f"{', '.join(gripper)}")
+                   f"tasks; valid: {', '.join(gripper)}")
     if args.substeps is not None and args.substeps < 1:
         fail(prog, f"--substeps must be >= 1, got {args.substeps}")
     if kp is not None and not kp > 0:
@@ -69,7 +68,8 @@ def physics_options(args, task: str, prog: str) -> dict | None:
 
 def make_env(config: dict, **overrides):
     """The run's task, with its ``physics`` overrides (``--substeps``, ``--solver``,
-    ``--finger-kp``, ``--finger-pad``) if any; ``overrides``: more task-config fields (e.g. ``episode_length``)."""
+    ``--finger-kp``, ``--finger-pad``) if any; ``overrides``: more task-config fields (e.g.
+    ``episode_length``)."""
     import envs_mjx
 
     physics = config.get("physics")
