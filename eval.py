@@ -304,15 +304,7 @@ def video(args) -> int:
     import jax
     import numpy as np
 
-    from mjxa2 import loop, sweep
-    from mjxa2.agents import make as make_agent
-
-    agent = make_agent(cfg["agent"], env)
-    fields = {f.name for f in dataclasses.fields(loop.RunConfig)}
-    run_cfg = loop.RunConfig(**{k: v for k, v in cfg["run"].items() if k in fields})
-    init, _ = loop.vmapped(env, agent, run_cfg)
-    template = jax.eval_shape(init, *sweep.member_inputs(cfg["members"]))  # shapes, no compile
-    state = io.load_checkpoint(run, template)
+    agent, state = cli.load_a2_checkpoint(run, cfg, env)
     agent_state = jax.tree.map(lambda x: x[0], state.agent)
     member = cfg["members"][0]
     epoch = int(np.asarray(state.epoch)[0])

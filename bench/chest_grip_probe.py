@@ -20,7 +20,6 @@ checkpoint, greedy (test-policy) episodes:
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -31,8 +30,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mjxa2 import cli, io, loop, sweep  # noqa: E402
-from mjxa2.agents import make as make_agent  # noqa: E402
+from mjxa2 import cli, io, loop  # noqa: E402
 
 PICK, ABOVE = 1, 2
 TABLE_Z = 0.175     # a block's centre on the table
@@ -129,12 +127,7 @@ def main(argv=None) -> int:
     if a.episodes < 1 or a.steps < 1:
         p.error("--episodes and --steps must be >= 1")
     env = cli.make_env(cfg)
-    agent = make_agent(cfg["agent"], env)
-    fields = {f.name for f in dataclasses.fields(loop.RunConfig)}
-    run_cfg = loop.RunConfig(**{k: v for k, v in cfg["run"].items() if k in fields})
-    init, _ = loop.vmapped(env, agent, run_cfg)
-    template = jax.eval_shape(init, *sweep.member_inputs(cfg["members"]))
-    state = io.load_checkpoint(run, template)
+    agent, state = cli.load_a2_checkpoint(run, cfg, env)
     epoch = int(np.asarray(state.epoch)[0])
     recs = []
     for m, member in enumerate(cfg["members"]):
