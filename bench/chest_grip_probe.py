@@ -48,7 +48,8 @@ def _summary(grip, held, block_z, mask):
             "median_max_block_rise": round(float(np.median(rise[seen])), 4) if seen.any() else None}
 
 
-def probe(env, agent, agent_state, key, E, steps):
+def make_probe(env, agent, key, E, steps):
+    """``agent_state -> record``; its two programs compile once for every member."""
     I, T = env.num_subgoals, env.episode_length
     rollout = loop.make_rollout(env, agent)
     sub = jax.vmap(env.subgoals)
@@ -93,7 +94,11 @@ def probe(env, agent, agent_state, key, E, steps):
                                                   jax.random.split(k_act, steps))
         return picked, hit, grip.T, held.T, bz.T
 
-    grip, held, bz, mask, reached, gap, width = map(np.asarray, chain(agent_state))
+    return lambda agent_state: _record(chain(agent_state), handoff(agent_state))
+
+
+def _record(chain_out, handoff_out):
+    grip, held, bz, mask, reached, gap, width = map(np.asarray, chain_out)
     handed = mask.any(axis=1)
     med = lambda x: round(float(np.median(x[handed])), 4) if handed.any() else None
     out = {"chain": {"reached": [int(v) for v in reached.sum(0)],
@@ -103,7 +108,7 @@ def probe(env, agent, agent_state, key, E, steps):
                                      "tip_block_abs_y": med(np.abs(gap[:, 1])),
                                      "finger_width": med(width)},
                      "while_above_chest": _summary(grip, held, bz, mask)}}
-    picked, hit, grip, held, bz = map(np.asarray, handoff(agent_state))
+    picked, hit, grip, held, bz = map(np.asarray, handoff_out)
     mask = np.broadcast_to(picked[:, None], grip.shape)
     out["handoff"] = {"picked": int(picked.sum()), "above_chest_reached": int((hit & picked).sum()),
                       "held_at_end": int((held[:, -1] & picked).sum()),
@@ -130,10 +135,11 @@ def main(argv=None) -> int:
     agent, state = cli.load_a2_checkpoint(run, cfg, env)
     epoch = int(np.asarray(state.epoch)[0])
     recs = []
+    probe = make_probe(env, agent, jax.random.PRNGKey(0), a.episodes, a.steps)
     for m, member in enumerate(cfg["members"]):
         agent_state = jax.tree.map(lambda x: x[m], state.agent)
         rec = {"member": member, "epoch": epoch,
-               **probe(env, agent, agent_state, jax.random.PRNGKey(0), a.episodes, a.steps)}
+               **probe(agent_state)}
         recs.append(rec)
         print(json.dumps(rec), flush=True)
     path = Path(a.out) if a.out else run / "grip_probe.json"
