@@ -165,6 +165,58 @@ def make_rollout(env: GoalEnv, agent):
     return rollout
 
 
+def make_evaluate(env: GoalEnv, agent, cfg: RunConfig, rollout=None):
+    """The per-epoch greedy tests of one member, ``evaluate(agent_state, key) -> metrics``
+    (what :func:`make_train` runs after every epoch)."""
+    I = env.num_subgoals
+    rollout = rollout or make_rollout(env, agent)
+    if cfg.subgoal_eval not in SUBGOAL_EVALS:
+        raise ValueError(f"unknown subgoal_eval {cfg.subgoal_eval!r}; "
+                         f"valid: {', '.join(SUBGOAL_EVALS)}")
+
+    def evaluate(agent_state, key):
+        """Greedy tests: ``test_episodes`` final-goal episodes without demonstrations (the
+        reported success), the per-subgoal success behind AE (see ``subgoal_eval``) and each
+        subgoal given alone from the start (``direct_subgoal_success``; its mean over subgoals,
+        ``direct_mean_success``, is what the authors' code logs as its per-epoch test success);
+        a faulted test episode is a failure for every goal. In ``chain`` mode the direct tests
+        of subgoals 1..I−1 follow the chain tests in one batch (the final-goal tests are the
+        last subgoal's), so the episodes before them are those of a batch without them."""
+        n = cfg.test_episodes
+        if cfg.subgoal_eval == "chain":
+            demo = jnp.arange((I + 1) * n) // n == 1   # final | chain | direct 1..I−1
+            first = jnp.concatenate([jnp.full(n, I - 1), jnp.zeros(n),
+                                     jnp.repeat(jnp.arange(I - 1), n)])
+            first = first.astype(jnp.int32)
+        else:
+            demo = jnp.zeros(n * (I + 1), bool)
+            first = jnp.concatenate([jnp.full(n, I - 1), jnp.repeat(jnp.arange(I), n)])
+            first = first.astype(jnp.int32)
+        ro = rollout(agent_state, key, demo, first)
+        good = ~ro.faulted
+        reached_final = ro.reached_final & good
+        final = reached_final[:n].astype(jnp.float32)
+        if cfg.subgoal_eval == "chain":
+            rest = slice(n, 2 * n)
+            hit = (ro.last_idx[rest, None] > jnp.arange(I)[None, :]) & good[rest, None]
+            hit = hit.at[:, I - 1].set(reached_final[rest])
+            sub = jnp.mean(hit.astype(jnp.float32), axis=0)
+            reached = (ro.reached & good)[2 * n:].reshape(I - 1, n).astype(jnp.float32)
+            direct = jnp.append(jnp.mean(reached, axis=1), jnp.mean(final))
+        else:
+            reached = ro.reached & good
+            sub = direct = jnp.mean(reached[n:].reshape(I, n).astype(jnp.float32), axis=1)
+        out = {"success": jnp.mean(final), "subgoal_success": sub,
+               "direct_subgoal_success": direct, "direct_mean_success": jnp.mean(direct),
+               "eval_physics_faults": jnp.sum(ro.faulted).astype(jnp.int32)}
+        solvable = jax.vmap(env.oracle_solvable)(jax.tree.map(lambda x: x[:n], ro.first_state))
+        if solvable is not None:
+            out["cap"] = jnp.mean(solvable.astype(jnp.float32))
+        return out
+
+    return evaluate
+
+
 def make_train(env: GoalEnv, agent, cfg: RunConfig):
     """Pure ``init(key, hp) -> TrainState`` and ``train_epoch(ts) -> (ts, metrics)`` for one
     member; vmap both over seeds/grid (see :func:`vmapped`)."""
@@ -232,49 +284,7 @@ def make_train(env: GoalEnv, agent, cfg: RunConfig):
                    "physics_faults": jnp.sum(ro.faulted).astype(jnp.int32)}
         return ts, metrics
 
-    if cfg.subgoal_eval not in SUBGOAL_EVALS:
-        raise ValueError(f"unknown subgoal_eval {cfg.subgoal_eval!r}; "
-                         f"valid: {', '.join(SUBGOAL_EVALS)}")
-
-    def evaluate(agent_state, key):
-        """Greedy tests: ``test_episodes`` final-goal episodes without demonstrations (the
-        reported success), the per-subgoal success behind AE (see ``subgoal_eval``) and each
-        subgoal given alone from the start (``direct_subgoal_success``; its mean over subgoals,
-        ``direct_mean_success``, is what the authors' code logs as its per-epoch test success);
-        a faulted test episode is a failure for every goal. In ``chain`` mode the direct tests
-        of subgoals 1..I−1 follow the chain tests in one batch (the final-goal tests are the
-        last subgoal's), so the episodes before them are those of a batch without them."""
-        n = cfg.test_episodes
-        if cfg.subgoal_eval == "chain":
-            demo = jnp.arange((I + 1) * n) // n == 1   # final | chain | direct 1..I−1
-            first = jnp.concatenate([jnp.full(n, I - 1), jnp.zeros(n),
-                                     jnp.repeat(jnp.arange(I - 1), n)])
-            first = first.astype(jnp.int32)
-        else:
-            demo = jnp.zeros(n * (I + 1), bool)
-            first = jnp.concatenate([jnp.full(n, I - 1), jnp.repeat(jnp.arange(I), n)])
-            first = first.astype(jnp.int32)
-        ro = rollout(agent_state, key, demo, first)
-        good = ~ro.faulted
-        reached_final = ro.reached_final & good
-        final = reached_final[:n].astype(jnp.float32)
-        if cfg.subgoal_eval == "chain":
-            rest = slice(n, 2 * n)
-            hit = (ro.last_idx[rest, None] > jnp.arange(I)[None, :]) & good[rest, None]
-            hit = hit.at[:, I - 1].set(reached_final[rest])
-            sub = jnp.mean(hit.astype(jnp.float32), axis=0)
-            reached = (ro.reached & good)[2 * n:].reshape(I - 1, n).astype(jnp.float32)
-            direct = jnp.append(jnp.mean(reached, axis=1), jnp.mean(final))
-        else:
-            reached = ro.reached & good
-            sub = direct = jnp.mean(reached[n:].reshape(I, n).astype(jnp.float32), axis=1)
-        out = {"success": jnp.mean(final), "subgoal_success": sub,
-               "direct_subgoal_success": direct, "direct_mean_success": jnp.mean(direct),
-               "eval_physics_faults": jnp.sum(ro.faulted).astype(jnp.int32)}
-        solvable = jax.vmap(env.oracle_solvable)(jax.tree.map(lambda x: x[:n], ro.first_state))
-        if solvable is not None:
-            out["cap"] = jnp.mean(solvable.astype(jnp.float32))
-        return out
+    evaluate = make_evaluate(env, agent, cfg, rollout)
 
     def train_epoch(ts: TrainState):
         ts, m = jax.lax.scan(cycle, ts, None, length=cfg.cycles)
