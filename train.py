@@ -253,6 +253,7 @@ def main(argv=None) -> int:
                 line += f"  cap {np.mean(m['cap']):.2f}"
             if "direct_mean_success" in m:   # the authors' logged test success (README)
                 line += f"  subgoals alone {np.mean(m['direct_mean_success']):.2f}"
+                line += f" (held ≥ 3 steps {np.mean(m['authors_mean_success']):.2f})"
             faults = int(np.sum(m.get("physics_faults", 0)) + np.sum(m.get("eval_physics_faults", 0)))
             if faults:
                 line += f"  physics faults {faults} (episodes dropped)"

@@ -22,7 +22,8 @@ import numpy as np  # noqa: E402
 
 from mjxa2 import cli, io, loop  # noqa: E402
 
-KEYS = ("success", "subgoal_success", "direct_subgoal_success", "direct_mean_success")
+KEYS = ("success", "subgoal_success", "direct_subgoal_success", "direct_mean_success",
+        "authors_subgoal_success", "authors_mean_success")
 
 
 def probe(run: Path, episodes: int, seed: int) -> list[dict]:

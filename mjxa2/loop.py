@@ -165,10 +165,15 @@ def make_rollout(env: GoalEnv, agent):
     return rollout
 
 
+AUTHORS_HELD_STEPS = 3
+"""a test episode succeeds in the authors' code when its goal is achieved on more than 2 of its
+steps (``ep_return + T > 2``, A-2-paper-code ``agents/ddpg_her_ta2.py``); ours: on any step"""
+
+
 def make_evaluate(env: GoalEnv, agent, cfg: RunConfig, rollout=None):
     """The per-epoch greedy tests of one member, ``evaluate(agent_state, key) -> metrics``
     (what :func:`make_train` runs after every epoch)."""
-    I = env.num_subgoals
+    T, I = env.episode_length, env.num_subgoals
     rollout = rollout or make_rollout(env, agent)
     if cfg.subgoal_eval not in SUBGOAL_EVALS:
         raise ValueError(f"unknown subgoal_eval {cfg.subgoal_eval!r}; "
@@ -178,8 +183,11 @@ def make_evaluate(env: GoalEnv, agent, cfg: RunConfig, rollout=None):
         """Greedy tests: ``test_episodes`` final-goal episodes without demonstrations (the
         reported success), the per-subgoal success behind AE (see ``subgoal_eval``) and each
         subgoal given alone from the start (``direct_subgoal_success``; its mean over subgoals,
-        ``direct_mean_success``, is what the authors' code logs as its per-epoch test success);
-        a faulted test episode is a failure for every goal. In ``chain`` mode the direct tests
+        ``direct_mean_success``, is what the authors' code logs as its per-epoch test success,
+        there with success = the goal achieved on ≥ 3 steps: ``authors_subgoal_success`` and
+        ``authors_mean_success`` are the same tests by that rule, ``ep_return + T > 2`` in their
+        ``_interact``, or an episode ended by a real termination at its goal); a faulted test
+        episode is a failure for every goal. In ``chain`` mode the direct tests
         of subgoals 1..I−1 follow the chain tests in one batch (the final-goal tests are the
         last subgoal's), so the episodes before them are those of a batch without them."""
         n = cfg.test_episodes
@@ -206,8 +214,19 @@ def make_evaluate(env: GoalEnv, agent, cfg: RunConfig, rollout=None):
         else:
             reached = ro.reached & good
             sub = direct = jnp.mean(reached[n:].reshape(I, n).astype(jnp.float32), axis=1)
+        hits = env.goal_achieved(ro.achieved_goal[:, 1:], ro.goal)
+        hits = hits & (jnp.arange(T)[None, :] < ro.length[:, None])
+        at_end = hits[jnp.arange(hits.shape[0]), jnp.maximum(ro.length - 1, 0)] & ro.terminal
+        held = ((jnp.sum(hits, axis=1) >= AUTHORS_HELD_STEPS) | at_end) & good
+        held = held.astype(jnp.float32)
+        if cfg.subgoal_eval == "chain":
+            authors = jnp.append(jnp.mean(held[2 * n:].reshape(I - 1, n), axis=1),
+                                 jnp.mean(held[:n]))
+        else:
+            authors = jnp.mean(held[n:].reshape(I, n), axis=1)
         out = {"success": jnp.mean(final), "subgoal_success": sub,
                "direct_subgoal_success": direct, "direct_mean_success": jnp.mean(direct),
+               "authors_subgoal_success": authors, "authors_mean_success": jnp.mean(authors),
                "eval_physics_faults": jnp.sum(ro.faulted).astype(jnp.int32)}
         solvable = jax.vmap(env.oracle_solvable)(jax.tree.map(lambda x: x[:n], ro.first_state))
         if solvable is not None:

@@ -195,3 +195,43 @@ def test_direct_tests_give_each_subgoal_alone(subgoal_eval):
     want = [1.0, 0.0]   # chain: the waypoint, then the goal; direct: the same as above
     np.testing.assert_array_equal(m["subgoal_success"][0], want)
     assert int(m["eval_physics_faults"][0]) == 0
+
+
+class KickPoint(FarGoalPoint):
+    """FarGoalPoint started within reach of its waypoint, 8 steps long; with ``kick``, a step
+    from the waypoint throws the point 0.5 away per coordinate, and a walker needs 5 steps to
+    come back: it achieves the waypoint on fewer than 3 of the 8 steps."""
+
+    episode_length = 8
+
+    def __init__(self, kick):
+        super().__init__(p_fault=0.0)
+        self.kick = kick
+
+    def reset(self, key):
+        state = super().reset(key)
+        p = state.pipeline_state
+        return self._state(p.replace(pos=p.waypoint + 0.05 * jnp.sign(0.5 - p.waypoint)))
+
+    def step(self, state, action):
+        p = state.pipeline_state
+        nxt = super().step(state, action)
+        away = jnp.where(p.waypoint > 0.5, p.waypoint - 0.5, p.waypoint + 0.5)
+        at = self.goal_achieved(p.pos, p.waypoint) & self.kick
+        q = nxt.pipeline_state
+        return self._state(q.replace(pos=jnp.where(at, away, q.pos))).replace(reward=nxt.reward)
+
+
+@pytest.mark.parametrize("kick", [False, True])
+def test_authors_success_needs_the_goal_on_three_steps(kick):
+    """The authors' test success (the goal achieved on ≥ 3 steps): a walker that holds the
+    waypoint scores it 1.0 by both rules; one that is kicked off it each time it arrives achieves
+    it on fewer than 3 of the 8 steps: 1.0 for ours (any step), 0.0 for the authors'."""
+    env = KickPoint(kick)
+    agent = make_agent(env)
+    agent = agent._replace(act=lambda st, obs, goal, k, explore: jnp.clip(10 * (goal - obs), -1, 1))
+    init, epoch = loop.vmapped(env, agent, CFG)
+    _, m = epoch(init(*sweep.member_inputs(sweep.members([0], {"variant": ["adae"]}, HP))))
+    np.testing.assert_array_equal(m["direct_subgoal_success"][0], [1.0, 0.0])
+    np.testing.assert_array_equal(m["authors_subgoal_success"][0], [0.0 if kick else 1.0, 0.0])
+    assert float(m["authors_mean_success"][0]) == (0.0 if kick else 0.5)
