@@ -357,9 +357,7 @@ def memory(args) -> int:
             from mjxa2 import loop, sweep
             from mjxa2.agents import make as make_agent
             agent = make_agent(cfg["agent"], env)
-            fields = {f.name for f in dataclasses.fields(loop.RunConfig)}
-            init, _ = loop.vmapped(env, agent, loop.RunConfig(
-                **{k: v for k, v in cfg["run"].items() if k in fields}))
+            init, _ = loop.vmapped(env, agent, cli.run_config(cfg))
             st = one(jax.eval_shape(init, *sweep.member_inputs(cfg["members"])))
             entries = {f"{cfg['agent']} agent": {"params": st.agent, "replay": st.buffer}}
         print(f"{run} ({cfg['task']}), per member ({n} in the run):")

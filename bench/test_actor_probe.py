@@ -30,9 +30,7 @@ def probe(run: Path, episodes: int, seed: int) -> list[dict]:
     cfg = io.load_config(run)
     env = cli.make_env(cfg)
     agent, state = cli.load_a2_checkpoint(run, cfg, env)
-    fields = {f.name for f in dataclasses.fields(loop.RunConfig)}
-    run_cfg = loop.RunConfig(**{k: v for k, v in cfg["run"].items() if k in fields})
-    run_cfg = dataclasses.replace(run_cfg, test_episodes=episodes)
+    run_cfg = dataclasses.replace(cli.run_config(cfg), test_episodes=episodes)
     evaluate = jax.jit(loop.make_evaluate(env, agent, run_cfg))
     key = jax.random.PRNGKey(seed)
     epoch = int(np.asarray(state.epoch)[0])

@@ -66,20 +66,26 @@ def physics_options(args, task: str, prog: str) -> dict | None:
     return physics
 
 
+def run_config(config: dict):
+    """The ``loop.RunConfig`` of an A2 run's ``config.json`` (its ``run`` entry)."""
+    import dataclasses
+
+    from mjxa2 import loop
+
+    fields = {f.name for f in dataclasses.fields(loop.RunConfig)}
+    return loop.RunConfig(**{k: v for k, v in config["run"].items() if k in fields})
+
+
 def load_a2_checkpoint(run_dir, config: dict, env):
     """``(agent, TrainState)`` of an A2 run's checkpoint (members on the leading axis), the
     state's shapes from ``jax.eval_shape`` of its init: nothing is compiled to read it."""
-    import dataclasses
-
     import jax
 
     from mjxa2 import io, loop, sweep
     from mjxa2.agents import make as make_agent
 
     agent = make_agent(config["agent"], env)
-    fields = {f.name for f in dataclasses.fields(loop.RunConfig)}
-    run_cfg = loop.RunConfig(**{k: v for k, v in config["run"].items() if k in fields})
-    init, _ = loop.vmapped(env, agent, run_cfg)
+    init, _ = loop.vmapped(env, agent, run_config(config))
     template = jax.eval_shape(init, *sweep.member_inputs(config["members"]))
     return agent, io.load_checkpoint(run_dir, template)
 
