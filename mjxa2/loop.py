@@ -204,6 +204,10 @@ def make_evaluate(env: GoalEnv, agent, cfg: RunConfig, rollout=None):
         good = ~ro.faulted
         reached_final = ro.reached_final & good
         final = reached_final[:n].astype(jnp.float32)
+        hits = env.goal_achieved(ro.achieved_goal[:, 1:], ro.goal)       # (E, T) the authors' rule
+        hits = hits & (jnp.arange(T)[None, :] < ro.length[:, None])
+        at_end = hits[jnp.arange(hits.shape[0]), jnp.maximum(ro.length - 1, 0)] & ro.terminal
+        held = (((jnp.sum(hits, axis=1) >= AUTHORS_HELD_STEPS) | at_end) & good).astype(jnp.float32)
         if cfg.subgoal_eval == "chain":
             rest = slice(n, 2 * n)
             hit = (ro.last_idx[rest, None] > jnp.arange(I)[None, :]) & good[rest, None]
@@ -211,18 +215,11 @@ def make_evaluate(env: GoalEnv, agent, cfg: RunConfig, rollout=None):
             sub = jnp.mean(hit.astype(jnp.float32), axis=0)
             reached = (ro.reached & good)[2 * n:].reshape(I - 1, n).astype(jnp.float32)
             direct = jnp.append(jnp.mean(reached, axis=1), jnp.mean(final))
-        else:
-            reached = ro.reached & good
-            sub = direct = jnp.mean(reached[n:].reshape(I, n).astype(jnp.float32), axis=1)
-        hits = env.goal_achieved(ro.achieved_goal[:, 1:], ro.goal)
-        hits = hits & (jnp.arange(T)[None, :] < ro.length[:, None])
-        at_end = hits[jnp.arange(hits.shape[0]), jnp.maximum(ro.length - 1, 0)] & ro.terminal
-        held = ((jnp.sum(hits, axis=1) >= AUTHORS_HELD_STEPS) | at_end) & good
-        held = held.astype(jnp.float32)
-        if cfg.subgoal_eval == "chain":
             authors = jnp.append(jnp.mean(held[2 * n:].reshape(I - 1, n), axis=1),
                                  jnp.mean(held[:n]))
         else:
+            reached = ro.reached & good
+            sub = direct = jnp.mean(reached[n:].reshape(I, n).astype(jnp.float32), axis=1)
             authors = jnp.mean(held[n:].reshape(I, n), axis=1)
         out = {"success": jnp.mean(final), "subgoal_success": sub,
                "direct_subgoal_success": direct, "direct_mean_success": jnp.mean(direct),
