@@ -115,10 +115,12 @@ class StopAtEpochEnd:
 
     ``time_limit`` (seconds since ``start``, default: construction) asks the stop by itself
     after the epoch whose successor would end past the limit, judged by the latest epoch's
-    duration and the latest checkpoint's save time: a run given a device call's time ends on an
-    epoch boundary with its checkpoint saved instead of being killed mid-epoch."""
+    duration and the latest checkpoint's save time (before the first save, the state's bytes at
+    ``SAVE_BYTES_PER_S``): a run given a device call's time ends on an epoch boundary with its
+    checkpoint saved instead of being killed mid-epoch or mid-save."""
 
     SIGNALS = ("SIGINT", "SIGTERM")
+    SAVE_BYTES_PER_S = 2e8   # a guess on the slow side: an H200 wrote ≈ 13 GB of msgpack in > 70 s
 
     def __init__(self, say=print, time_limit: float | None = None, start: float | None = None,
                  clock=None):
@@ -143,12 +145,16 @@ class StopAtEpochEnd:
     def end_epoch(self, out, state, epoch: int, epochs: int, every: int) -> bool:
         """After ``epoch`` (1-based) of ``epochs``: save a checkpoint every ``every`` epochs, at
         the last and when a stop was asked (``every`` 0: never); True when the run stops here."""
+        import jax
+
         from mjxa2 import io
 
         now = self._clock()
         if self.time_limit and not self.asked and epoch < epochs:
             last = now - self._mark
-            if now - self._start + last + 2 * self._save_s > self.time_limit:
+            save = self._save_s or (every and sum(getattr(leaf, "nbytes", 0) for leaf in
+                                                  jax.tree.leaves(state)) / self.SAVE_BYTES_PER_S)
+            if now - self._start + last + 2 * save > self.time_limit:
                 self.asked = True
                 self._say(f"time limit {self.time_limit:g} s: another epoch (≈ {last:.0f} s) "
                           f"would end past it")

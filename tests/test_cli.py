@@ -259,6 +259,16 @@ def test_time_limit_stops_before_an_epoch_that_would_overrun_it(tmp_path):
         if stop.end_epoch(tmp_path, state, epoch, 5, every=5):
             break
     assert epoch == 3 and io.has_checkpoint(tmp_path)  # saved on stopping, not every 5 epochs
+    # before its first save a run keeps room for one, reckoned from the state's bytes: at 24
+    # bytes/s the 24-byte state takes ≈ 1 s, so epoch 2 (6 s) + 3 s + 2 × 1 s > 10 s stops it
+    now[0] = 0.0
+    stop = cli.StopAtEpochEnd(say=said.append, time_limit=10.0, clock=lambda: now[0])
+    stop.SAVE_BYTES_PER_S = 24.0
+    for epoch in range(1, 6):
+        now[0] += 3.0
+        if stop.end_epoch(tmp_path, state, epoch, 5, every=5):
+            break
+    assert epoch == 2
     # no limit: the last epoch ends the loop, nothing is asked
     stop = cli.StopAtEpochEnd(say=said.append, clock=lambda: 1e9)
     assert not stop.end_epoch(tmp_path, state, 1, 2, every=0)
