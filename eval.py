@@ -34,13 +34,14 @@ from mjxa2 import cli
 MISSING = "missing:"   # a run argument "missing:TITLE": an empty panel holding its place (--panels)
 
 
-def curves_of(run_dir: Path, metric: str = "success") -> list[dict]:
+def curves_of(run_dir: Path, metric: str = "success", epochs: int | None = None) -> list[dict]:
     """One curve per grid point of a run: label, epochs, success[epochs, seeds], cap.
     ``metric`` picks the per-member metric drawn as "success" (e.g. ``low_success`` of a UOF
-    run: the option on the demonstrated chains)."""
+    run: the option on the demonstrated chains); ``epochs``: its first epochs only."""
     from mjxa2 import io
 
     cfg, rows = io.load_config(run_dir), io.load_metrics(run_dir)
+    rows = [r for r in rows if epochs is None or r["epoch"] <= epochs]
     if not rows:
         return []
     if metric not in rows[0]:
@@ -403,6 +404,8 @@ def main(argv=None) -> int:
                         "ablation of a run that also holds Fig. 4.9's variants: "
                         "--select variant=ad --select tau_s=0.3")
     p.add_argument("--early", type=int, default=5, help="report mean success over epochs 1..N")
+    p.add_argument("--epochs", type=int, default=None,
+                   help="only each run's first N epochs (runs compared at equal training)")
     p.add_argument("--metric", default="success",
                    help="per-member metric to tabulate and draw (UOF: success = high level, "
                         "low_success = the option on demonstrated chains)")
@@ -427,6 +430,8 @@ def main(argv=None) -> int:
     v.add_argument("--camera", default="front", help="camera of the task's model: front | side")
     v.add_argument("--fps", type=float, default=None, help="GIF frame rate (default real time)")
     args = p.parse_args(argv)
+    if args.epochs is not None and args.epochs < 1:
+        p.error(f"--epochs must be ≥ 1, not {args.epochs}")
     if args.test_on is None and (args.test_episodes is not None or args.test_seed != 0):
         p.error("--test-episodes / --test-seed need --test-on TASK")
 
@@ -451,7 +456,7 @@ def main(argv=None) -> int:
     if args.figure is None and not args.subgoal_figure:
         args.figure = "curves.png"
     runs = [Path(r) for r in args.runs if not r.startswith(MISSING)]
-    curves = [c for r in runs for c in curves_of(r, args.metric)]
+    curves = [c for r in runs for c in curves_of(r, args.metric, args.epochs)]
     if not curves:
         p.error("the runs have no finished epoch yet")
     if args.select:

@@ -433,6 +433,15 @@ def test_eval_reads_the_committed_gpu_run(tmp_path, capsys):
     assert [r.split()[-1] for r in rows] == ["0.78", "0.82", "0.77"]
     eta = {"task": "grid_door_key_25", "agent": "dqn", "variant": "ad", "hp": {"eta": 0.5}}
     assert eval_cli.authors_final(eta) is None    # not the authors' setting: no reference
+    # --epochs N: the runs cut at epoch N, "final" being epoch N's tests
+    assert eval_cli.main([str(run), "--epochs", "12", "--figure", str(tmp_path / "g.png")]) == 0
+    rows = [l.split() for l in capsys.readouterr().out.splitlines() if "variant=" in l]
+    twelfth = json.loads((run / "metrics.jsonl").read_text().splitlines()[11])["success"]
+    assert [r[6] for r in rows] == ["12"] * 3
+    assert float(rows[2][7]) == pytest.approx(np.mean(twelfth[10:15]), abs=5e-4)   # adae, epoch 12
+    with pytest.raises(SystemExit) as e:
+        eval_cli.main([str(run), "--epochs", "0"])
+    assert e.value.code == 2 and "--epochs must be ≥ 1" in capsys.readouterr().err
 
 
 def test_eval_table_names_every_grid_point(tmp_path, capsys):
