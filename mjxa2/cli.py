@@ -120,7 +120,8 @@ class StopAtEpochEnd:
     checkpoint saved instead of being killed mid-epoch or mid-save."""
 
     SIGNALS = ("SIGINT", "SIGTERM")
-    SAVE_BYTES_PER_S = 2e8   # a guess on the slow side: an H200 wrote ≈ 13 GB of msgpack in > 70 s
+    SAVE_BYTES_PER_S = 5e8   # half an H200 machine's measured rate (3.57 GB in 3.8 s), twice this
+                             # 2-core CPU machine's (0.57 GB in 2.5 s: seconds, beside 100-s epochs)
 
     def __init__(self, say=print, time_limit: float | None = None, start: float | None = None,
                  clock=None):
