@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One ≤ 10-minute GPU call of a side-by-side run script (SCRIPT: bench/fig4_9_manipulation.sh,
 # bench/ablations.sh, …): optionally the mjx.step latency probe first (PROBE=1: default solver
-# vs 2 or 1 iterations at 240 envs, the batch of a 15-member program), then the script's runs
+# vs 2 or 1 iterations, and 2 as a fixed-trip-count loop, at 240 envs, the batch of a 15-member
+# program), then the script's runs
 # continued for RUN_S seconds (runs with checkpoints resume on the next call on a warm machine),
 # then configs, metrics and logs (one archive, runs.tgz) and a GPU utilisation trace to $OUT.
 #   OUT=$OUT PROBE=1 RUN_S=400 SCRIPT=bench/ablations.sh ABL="…" bash bench/gpu_runs_call.sh
@@ -28,7 +29,8 @@ SCRIPT=${SCRIPT:-bench/fig4_9_manipulation.sh}
 RUNS=${RUNS:-runs/$(basename "$SCRIPT" .sh)}
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader | tee "$OUT/card.txt"
 if [[ ${PROBE:-0} == 1 ]]; then
-  for v in "baseline|" "iter2_ls4|--iterations 2 --ls-iterations 4" "iter1_ls4|--iterations 1 --ls-iterations 4"; do
+  for v in "baseline|" "iter2_ls4|--iterations 2 --ls-iterations 4" "iter1_ls4|--iterations 1 --ls-iterations 4" \
+           "iter2_ls4_fixed|--iterations 2 --ls-iterations 4 --solver-loop fixed"; do
     timeout 80 python bench/mjx_latency.py --batch "${PROBE_BATCH:-240}" --steps 20 --label "${v%%|*}" \
       ${v#*|} 2>>"$OUT/probe_stderr.txt" | tee -a "$OUT/mjx_latency.jsonl"
   done

@@ -4,6 +4,7 @@ settings given on the command line (run one process per setting: XLA flags are r
 
     XLA_FLAGS=... python bench/mjx_latency.py [--batch 16,512] [--unroll] [--iterations 4]
                                               [--ls-iterations 8] [--impl jax|warp] [--label NAME]
+                                              [--solver-loop while|fixed]
 """
 
 import argparse
@@ -30,9 +31,11 @@ p.add_argument("--ls-iterations", type=int, default=8)
 p.add_argument("--steps", type=int, default=50)
 p.add_argument("--label", default="baseline")
 p.add_argument("--impl", default="jax", help="jax | warp (MuJoCo Warp; needs warp-lang)")
+p.add_argument("--solver-loop", default="while", choices=scene.SOLVER_LOOPS,
+               help="MJX's while loop or envs_mjx.fixed_solver's fixed-trip-count loop")
 a = p.parse_args()
 cfg = scene.SceneConfig(iterations=a.iterations, ls_iterations=a.ls_iterations, unroll=a.unroll,
-                        impl=a.impl)
+                        impl=a.impl, solver_loop=a.solver_loop)
 env = envs_mjx.make("block_stack", scene=cfg)
 for n in (int(x) for x in a.batch.split(",")):
     s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), n))
@@ -51,5 +54,5 @@ for n in (int(x) for x in a.batch.split(",")):
         t0 = time.perf_counter(); jax.block_until_ready(run(s, acts)); best = min(best, time.perf_counter() - t0)
     print(json.dumps({"label": a.label, "batch": n, "ms_per_control_step": round(1e3 * best / a.steps, 3),
                       "ms_per_substep": round(1e3 * best / a.steps / cfg.substeps, 4),
-                      "compile_s": round(c, 1), "impl": a.impl,
+                      "compile_s": round(c, 1), "impl": a.impl, "solver_loop": a.solver_loop,
                       "xla_flags": os.environ.get("XLA_FLAGS", "")}), flush=True)

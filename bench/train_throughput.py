@@ -74,6 +74,8 @@ def main(argv=None) -> int:
     p.add_argument("--smoke", action="store_true", help="tiny schedule (a check, not a number)")
     p.add_argument("--substeps", type=int, default=None, help="physics steps per control step")
     p.add_argument("--solver", default=None, metavar="IT/LS", help="solver / line-search iterations")
+    p.add_argument("--solver-loop", default=None, metavar="LOOP",
+                   help="while (MJX's, the default) or fixed (envs_mjx.fixed_solver)")
     p.add_argument("--no-split", action="store_true", help="skip the collection-only program")
     p.add_argument("--no-presample", action="store_true",
                    help="draw each update's mini-batch inside the update scan (RunConfig.presample)")
@@ -87,10 +89,11 @@ def main(argv=None) -> int:
     from envs_mjx import scene
     try:
         solver = None if a.solver is None else scene.parse_solver(a.solver)
+        physics = scene.with_physics(envs_mjx.default_config(a.task).scene, a.substeps, solver,
+                                     solver_loop=a.solver_loop)
     except ValueError as e:
         print(e, file=sys.stderr)
         return 2
-    physics = scene.with_physics(envs_mjx.default_config(a.task).scene, a.substeps, solver)
     env = envs_mjx.make(a.task, scene=physics, **({"episode_length": 4} if a.smoke else {}))
     agent = agents.make(a.agent, env)
     cfg = (loop.RunConfig(cycles=1, episodes=2, updates_per_cycle=2, buffer_capacity=400,
@@ -103,12 +106,14 @@ def main(argv=None) -> int:
     result = {"task": a.task, "agent": a.agent, "device": dev.device_kind, "jax": jax.__version__,
               "date": time.strftime("%Y-%m-%d"), "schedule": dataclasses.asdict(cfg),
               "substeps": env.scene.substeps, "timestep": env.scene.timestep,
-              "solver": [env.scene.iterations, env.scene.ls_iterations], "loop": []}
+              "solver": [env.scene.iterations, env.scene.ls_iterations],
+              "solver_loop": env.scene.solver_loop, "loop": []}
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     tag = "" if a.substeps is None and solver is None else \
         f"_s{env.scene.substeps}_{env.scene.iterations}-{env.scene.ls_iterations}"
     tag += "_nopresample" if a.no_presample else ""
+    tag += "_fixedloop" if env.scene.solver_loop == "fixed" else ""
     path = out / f"train_throughput_{a.task}_{a.agent}_{card}{tag}.json"
     for s in seeds:
         r = measure(env, agent, cfg, s, THESIS_EPOCHS[a.task], split=not a.no_split)

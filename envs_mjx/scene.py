@@ -41,6 +41,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from envs_mjx import fixed_solver
 from envs_mjx.core import GoalEnv, State
 
 TABLE_Z = 0.16
@@ -85,9 +86,16 @@ class SceneConfig:
     a pad wide along x like the authors' box fingers (an experiment: an off-centre grasp that
     one capsule touches at the block's corner, ``bench/chest_lift_physics.py``). GAM's contact
     reads (``hook_manip.finger_geoms``) and grasp checks (``mjxa2/grasping.py``) assume one."""
+    solver_loop: str = "while"
+    """``while``: MJX's solver loop (data-dependent, its predicate read on the host each iteration
+    on a GPU); ``fixed``: the same iterations as a loop of known trip count, the same result
+    (:mod:`envs_mjx.fixed_solver`; an experiment for the latency-bound loop, not yet timed on a GPU)"""
     impl: str = "jax"
     """MJX implementation passed to ``mjx.put_model``: ``jax``, or ``warp`` (MuJoCo Warp,
     needs warp-lang and a GPU; an experiment for the latency-bound loop, not yet validated)"""
+
+
+SOLVER_LOOPS = ("while", "fixed")
 
 
 def parse_solver(text: str) -> tuple[int, int]:
@@ -104,13 +112,15 @@ def parse_solver(text: str) -> tuple[int, int]:
 def with_physics(cfg: SceneConfig, substeps: int | None = None,
                  solver: tuple[int, int] | None = None,
                  finger_kp: float | None = None,
-                 finger_pad_dx: float | None = None) -> SceneConfig:
+                 finger_pad_dx: float | None = None,
+                 solver_loop: str | None = None) -> SceneConfig:
     """``cfg`` with ``substeps`` physics steps per control step (the control period kept, so the
     timestep becomes period / substeps) and / or ``solver`` = (iterations, ls_iterations).
     At 0.04 s: 6 substeps (0.00667 s) solve the scripted tasks as 10 do, 5 (0.008 s) go unstable
     (``bench/solver_settings.py``). ``finger_kp``: the fingers' actuator gain (at 0.004 s, 1000
     is stable with the 0.02 kg fingers, 3000 is not; at 0.00667 s, 1000 is not either:
-    ``bench/uof_place_physics.py``). ``finger_pad_dx``: two capsules per finger at x = ±dx."""
+    ``bench/uof_place_physics.py``). ``finger_pad_dx``: two capsules per finger at x = ±dx;
+    ``solver_loop``: ``while`` or ``fixed`` (:mod:`envs_mjx.fixed_solver`)."""
     if substeps is not None:
         period = cfg.timestep * cfg.substeps
         cfg = dataclasses.replace(cfg, substeps=substeps, timestep=period / substeps)
@@ -120,6 +130,10 @@ def with_physics(cfg: SceneConfig, substeps: int | None = None,
         cfg = dataclasses.replace(cfg, finger_kp=float(finger_kp))
     if finger_pad_dx is not None:
         cfg = dataclasses.replace(cfg, finger_pad_dx=float(finger_pad_dx))
+    if solver_loop is not None:
+        if solver_loop not in SOLVER_LOOPS:
+            raise ValueError(f"solver_loop must be one of {SOLVER_LOOPS}, got {solver_loop!r}")
+        cfg = dataclasses.replace(cfg, solver_loop=solver_loop)
     return cfg
 
 
@@ -280,7 +294,8 @@ class GripperEnv(GoalEnv):
                 h = 0.5 * (yaw0 + frac * (yaw - yaw0))
                 quat = jnp.array([jnp.cos(h), 0.0, 0.0, jnp.sin(h)])
                 d = d.replace(mocap_quat=d.mocap_quat.at[0].set(quat))
-            return mjx.step(sys, d)
+            with fixed_solver.patched(self.scene.solver_loop == "fixed"):
+                return mjx.step(sys, d)
 
         return jax.lax.fori_loop(0, n, sub, data, unroll=n if self.scene.unroll else 1)
 

@@ -23,7 +23,8 @@ def fail(prog: str, message: str):
 
 def add_physics_options(p: argparse.ArgumentParser) -> None:
     """``--substeps`` and ``--solver``: cheaper physics for the gripper tasks; ``--finger-kp``:
-    stiffer fingers; ``--finger-pad``: two capsules per finger (wide pads)."""
+    stiffer fingers; ``--finger-pad``: two capsules per finger (wide pads); ``--solver-loop``:
+    the solver's iterations as a loop of known trip count (same physics)."""
     p.add_argument("--substeps", type=int, default=None,
                    help="gripper tasks: physics steps per 0.04 s control step (default 10)")
     p.add_argument("--solver", default=None, metavar="IT/LS",
@@ -33,27 +34,35 @@ def add_physics_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--finger-pad", type=float, default=None, metavar="DX",
                    help="gripper tasks: two capsules per finger at x = ±DX m, a pad wide "
                         "along x (default: one capsule)")
+    p.add_argument("--solver-loop", default=None, metavar="LOOP",
+                   help="gripper tasks: MJX's data-dependent solver loop (while, the default) or "
+                        "the same iterations as a fixed-trip-count loop (fixed: the same "
+                        "physics, no per-iteration host read on a GPU)")
 
 
 def physics_options(args, task: str, prog: str) -> dict | None:
     """The run config's ``physics`` (``{"substeps", "solver"[, "finger_kp"][,
-    "finger_pad_dx"]}``) from ``--substeps`` / ``--solver`` / ``--finger-kp`` / ``--finger-pad``,
-    or None; bad values exit with code 2 before anything is compiled."""
-    kp, pad = args.finger_kp, args.finger_pad
-    if args.substeps is None and args.solver is None and kp is None and pad is None:
+    "finger_pad_dx"][, "solver_loop"]}``) from ``--substeps`` / ``--solver`` / ``--finger-kp`` /
+    ``--finger-pad`` / ``--solver-loop``, or None; bad values exit with code 2 before anything is
+    compiled."""
+    kp, pad, loop = args.finger_kp, args.finger_pad, getattr(args, "solver_loop", None)
+    if args.substeps is None and args.solver is None and kp is None and pad is None \
+            and loop is None:
         return None
     import envs_mjx
     from envs_mjx import scene
     if not hasattr(envs_mjx.default_config(task), "scene"):
         gripper = [n for n in envs_mjx.names() if hasattr(envs_mjx.default_config(n), "scene")]
-        fail(prog, f"--substeps / --solver / --finger-kp / --finger-pad apply to the gripper "
-                   f"tasks; valid: {', '.join(gripper)}")
+        fail(prog, f"--substeps / --solver / --finger-kp / --finger-pad / --solver-loop apply "
+                   f"to the gripper tasks; valid: {', '.join(gripper)}")
     if args.substeps is not None and args.substeps < 1:
         fail(prog, f"--substeps must be >= 1, got {args.substeps}")
     if kp is not None and not kp > 0:
         fail(prog, f"--finger-kp must be > 0 (N/m), got {kp}")
     if pad is not None and not 0 < pad <= 0.03:
         fail(prog, f"--finger-pad must be in (0, 0.03] m, got {pad}")
+    if loop is not None and loop not in scene.SOLVER_LOOPS:
+        fail(prog, f"unknown --solver-loop {loop!r}; valid: {', '.join(scene.SOLVER_LOOPS)}")
     try:
         solver = None if args.solver is None else scene.parse_solver(args.solver)
     except ValueError as e:
@@ -63,6 +72,8 @@ def physics_options(args, task: str, prog: str) -> dict | None:
         physics["finger_kp"] = kp
     if pad is not None:
         physics["finger_pad_dx"] = pad
+    if loop is not None:
+        physics["solver_loop"] = loop
     return physics
 
 
@@ -92,7 +103,7 @@ def load_a2_checkpoint(run_dir, config: dict, env):
 
 def make_env(config: dict, **overrides):
     """The run's task, with its ``physics`` overrides (``--substeps``, ``--solver``,
-    ``--finger-kp``, ``--finger-pad``) if any; ``overrides``: more task-config fields (e.g.
+    ``--finger-kp``, ``--finger-pad``, ``--solver-loop``) if any; ``overrides``: more task-config fields (e.g.
     ``episode_length``)."""
     import envs_mjx
 
@@ -102,7 +113,8 @@ def make_env(config: dict, **overrides):
     from envs_mjx import scene
     cfg = scene.with_physics(envs_mjx.default_config(config["task"]).scene, physics["substeps"],
                              physics["solver"] and tuple(physics["solver"]),
-                             physics.get("finger_kp"), physics.get("finger_pad_dx"))
+                             physics.get("finger_kp"), physics.get("finger_pad_dx"),
+                             physics.get("solver_loop"))
     return envs_mjx.make(config["task"], scene=cfg, **overrides)
 
 

@@ -18,8 +18,7 @@ def env():
     return envs_mjx.make("block_stack")
 
 
-@pytest.fixture(scope="module")
-def scripted(env):
+def scripted_rollout(env):
     """One compiled program: N resets and a 50-step scripted rollout, with per-step subgoal
     hits, final-goal hits, rewards and faults."""
     def run(key):
@@ -38,6 +37,11 @@ def scripted(env):
         return s0, last, out
 
     return jax.jit(run)(jax.random.PRNGKey(0))
+
+
+@pytest.fixture(scope="module")
+def scripted(env):
+    return scripted_rollout(env)
 
 
 def test_reset_shapes_and_layout(env, scripted):
@@ -97,3 +101,24 @@ def test_physics_fault_flags_corrupted_state(env, scripted):
     assert bool(env.physics_fault(bad))
     far = one.replace(pipeline_state=d.replace(xpos=d.xpos.at[2, 0].set(30.0)))
     assert bool(env.physics_fault(far))
+
+
+def test_fixed_solver_loop_gives_the_same_physics(env, scripted):
+    """``SceneConfig.solver_loop="fixed"`` (:mod:`envs_mjx.fixed_solver`: MJX's solver iterations
+    as a loop of known trip count) gives the scripted rollout of MJX's own while loop — the
+    same states at every step up to float noise (bit for bit on the CPU when written) — and
+    leaves MJX's solver as it was outside its trace."""
+    import dataclasses
+
+    from mujoco.mjx._src import solver as mjx_solver
+
+    original = mjx_solver.solve
+    fixed = envs_mjx.make("block_stack", scene=dataclasses.replace(env.scene, solver_loop="fixed"))
+    _, last_f, (hit_f, final_f, _, _, _) = scripted_rollout(fixed)
+    _, last, (hit, final, _, _, _) = scripted
+    assert mjx_solver.solve is original
+    np.testing.assert_allclose(last_f.pipeline_state.qpos, last.pipeline_state.qpos, atol=1e-6)
+    np.testing.assert_array_equal(np.asarray(hit_f), np.asarray(hit))
+    np.testing.assert_array_equal(np.asarray(final_f), np.asarray(final))
+    with pytest.raises(ValueError, match="solver_loop must be one of"):
+        scene.with_physics(env.scene, solver_loop="scan")

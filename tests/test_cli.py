@@ -90,6 +90,7 @@ def test_bad_input(capsys, argv, match):
     (["uof", "--finger-kp", "0"], "--finger-kp must be > 0"),
     (["uof", "--finger-pad", "0.05"], "--finger-pad must be in (0, 0.03]"),
     (["hac", "--solver", "2"], "--solver takes IT/LS"),
+    (["uof", "--solver-loop", "scan"], "valid: while, fixed"),
 ])
 def test_uof_bad_input(capsys, argv, match):
     fails(capsys, argv, match)
@@ -114,6 +115,9 @@ def test_uof_physics_options_reach_the_env():
     assert config["physics"] == {"substeps": None, "solver": None, "finger_pad_dx": 0.0125}
     m = cli.make_env(config).mj_model
     assert sum(m.geom_bodyid[g] == m.body("finger_l").id for g in range(m.ngeom)) == 2
+    config = cli_uof.validate(cli_uof.build_parser().parse_args(["--solver-loop", "fixed"]))
+    assert config["physics"] == {"substeps": None, "solver": None, "solver_loop": "fixed"}
+    assert cli.make_env(config).scene.solver_loop == "fixed"
 
 
 def test_uof_goal_and_row_rules_are_member_parameters():
@@ -479,7 +483,8 @@ def test_mjx_benches_run(tmp_path, capsys):
     assert r.returncode == 0, r.stderr[-2000:]
     checks = {"train_throughput": ((["--task", "nope"], "valid: block_stack"),
                                    (["--agent", "dqn"], "valid: ddpg, sac"),
-                                   (["--solver", "2"], "--solver takes IT/LS")),
+                                   (["--solver", "2"], "--solver takes IT/LS"),
+                                   (["--solver-loop", "scan"], "solver_loop must be one of")),
               "gam_throughput": ((["--hooks", "5C"], "valid: 2C, 3C"),
                                  (["--scenes", "4,8", "--grasps", "8"], "as many values"))}
     for bench, cases in checks.items():
