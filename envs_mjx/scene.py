@@ -263,7 +263,8 @@ class GripperEnv(GoalEnv):
         tip = qpos[self._gripper_qpos:self._gripper_qpos + 3]
         ctrl = jnp.full(self.mj_model.nu, self.scene.finger_max)
         data = data.replace(qpos=qpos, mocap_pos=data.mocap_pos.at[0].set(tip), ctrl=ctrl)
-        return mjx.forward(sys, data)
+        with fixed_solver.patched(self.scene.solver_loop == "fixed"):
+            return mjx.forward(sys, data)
 
     def initial_qpos(self) -> jax.Array:
         """``qpos0`` of the model (bodies where the MJCF puts them), fingers open."""

@@ -122,3 +122,18 @@ def test_fixed_solver_loop_gives_the_same_physics(env, scripted):
     np.testing.assert_array_equal(np.asarray(final_f), np.asarray(final))
     with pytest.raises(ValueError, match="solver_loop must be one of"):
         scene.with_physics(env.scene, solver_loop="scan")
+
+    def whiles(jaxpr):      # data-dependent loops (fori_loops of static length trace as scans)
+        n = 0
+        for e in jaxpr.eqns:
+            n += e.primitive.name == "while"
+            for v in e.params.values():
+                for sub in v if isinstance(v, (tuple, list)) else (v,):
+                    inner = getattr(sub, "jaxpr", None)
+                    n += whiles(getattr(inner, "jaxpr", inner)) if inner is not None else 0
+        return n
+
+    one = jax.tree.map(lambda x: x[:2], scripted[0])
+    act = jnp.zeros((2, env.action_size))
+    assert whiles(jax.make_jaxpr(jax.vmap(env.step))(one, act).jaxpr) == 1   # MJX's solver
+    assert whiles(jax.make_jaxpr(jax.vmap(fixed.step))(one, act).jaxpr) == 0
