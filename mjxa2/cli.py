@@ -45,7 +45,7 @@ def physics_options(args, task: str, prog: str) -> dict | None:
     "finger_pad_dx"][, "solver_loop"]}``) from ``--substeps`` / ``--solver`` / ``--finger-kp`` /
     ``--finger-pad`` / ``--solver-loop``, or None; bad values exit with code 2 before anything is
     compiled."""
-    kp, pad, loop = args.finger_kp, args.finger_pad, getattr(args, "solver_loop", None)
+    kp, pad, loop = args.finger_kp, args.finger_pad, args.solver_loop
     if args.substeps is None and args.solver is None and kp is None and pad is None \
             and loop is None:
         return None
@@ -103,8 +103,8 @@ def load_a2_checkpoint(run_dir, config: dict, env):
 
 def make_env(config: dict, **overrides):
     """The run's task, with its ``physics`` overrides (``--substeps``, ``--solver``,
-    ``--finger-kp``, ``--finger-pad``, ``--solver-loop``) if any; ``overrides``: more task-config fields (e.g.
-    ``episode_length``)."""
+    ``--finger-kp``, ``--finger-pad``, ``--solver-loop``) if any; ``overrides``: more task-config
+    fields (e.g. ``episode_length``)."""
     import envs_mjx
 
     physics = config.get("physics")
