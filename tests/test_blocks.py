@@ -112,6 +112,8 @@ def test_fixed_solver_loop_gives_the_same_physics(env, scripted):
 
     from mujoco.mjx._src import solver as mjx_solver
 
+    from envs_mjx import fixed_solver
+
     original = mjx_solver.solve
     fixed = envs_mjx.make("block_stack", scene=dataclasses.replace(env.scene, solver_loop="fixed"))
     _, last_f, (hit_f, final_f, _, _, _) = scripted_rollout(fixed)
@@ -132,6 +134,25 @@ def test_fixed_solver_loop_gives_the_same_physics(env, scripted):
                     inner = getattr(sub, "jaxpr", None)
                     n += whiles(getattr(inner, "jaxpr", inner)) if inner is not None else 0
         return n
+
+    # where the solver stops early (a tolerance that ends some iterations), the masked loop
+    # keeps what the while loop keeps
+    from mujoco import mjx
+    d = last.pipeline_state
+    m = env.mj_model
+    tol, m.opt.tolerance = m.opt.tolerance, 10.0
+    loose = mjx.put_model(m)
+    m.opt.tolerance = tol
+
+    def step(sys, patched=False):
+        def f(d):
+            with fixed_solver.patched(patched):
+                return mjx.step(sys, d).qacc
+        return jax.jit(jax.vmap(f))(d)
+
+    stopped_early = step(loose)
+    assert not np.allclose(stopped_early, step(env.sys), atol=1e-3)
+    np.testing.assert_array_equal(step(loose, patched=True), stopped_early)
 
     one = jax.tree.map(lambda x: x[:2], scripted[0])
     act = jnp.zeros((2, env.action_size))
