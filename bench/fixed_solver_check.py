@@ -23,6 +23,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs_mjx  # noqa: E402
+from bench.common import card_name  # noqa: E402
 from envs_mjx import scene  # noqa: E402
 
 
@@ -75,8 +76,7 @@ def main(argv=None) -> int:
                    "device": jax.devices()[0].device_kind, "jax": jax.__version__}
             print(json.dumps(rec), flush=True)
             recs.append(rec)
-    card = jax.devices()[0].device_kind.replace(" ", "_") if jax.default_backend() == "gpu" else "cpu"
-    path = Path(a.out) / f"fixed_solver_check_{card}.json"
+    path = Path(a.out) / f"fixed_solver_check_{card_name()}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(recs, indent=1) + "\n")
     print(f"wrote {path}")
