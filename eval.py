@@ -11,7 +11,7 @@ with the runs made so far).
 trained policy (the first seed/member of its checkpoint) headless with MuJoCo and writes
 ``RUN/video.gif``, the desired block positions drawn as translucent boxes.
 
-``python eval.py UOF_RUN [...] --test-on rbs1`` tests every member of a UOF run's checkpoint on
+``python eval.py UOF_RUN [...] --test-on rbs1`` tests every member of a UOF (or HAC) run's checkpoint on
 another stacking task of the same shapes without further training (thesis 5.5.4).
 
 ``python eval.py GAM_RUN [...] --gam`` prints and draws thesis Fig. 6.6 / 6.7 from
@@ -203,10 +203,10 @@ def _same_shapes(a, b) -> bool:
 
 
 def test_on(args) -> int:
-    """``--test-on TASK``: the greedy tests of every member of each UOF run's checkpoint on
-    another stacking task of the same shapes, without further training — thesis 5.5.4's
-    zero-shot test of the task 1 / 2 agents on RBS 1 / 2 (random block sizes). Prints success
-    per member and writes ``RUN/test_on_<task>.json``."""
+    """``--test-on TASK``: the greedy tests of every member of each UOF (or HAC) run's
+    checkpoint on another stacking task of the same shapes, without further training — thesis
+    5.5.4's zero-shot test of the task 1 / 2 agents on RBS 1 / 2 (random block sizes). Prints
+    success per member and writes ``RUN/test_on_<task>.json``."""
     from mjxa2 import cli_uof, io
 
     import envs_mjx
@@ -219,8 +219,8 @@ def test_on(args) -> int:
     for r in args.runs:
         run = Path(r)
         cfg = io.load_config(run)
-        if cfg.get("experiment") != "uof":
-            fail(f"--test-on needs a UOF run (train.py uof); {run} is a run of "
+        if cfg.get("experiment") not in ("uof", "hac"):
+            fail(f"--test-on needs a UOF or HAC run (train.py uof / hac); {run} is a run of "
                  f"{cfg.get('experiment', cfg.get('agent', '?'))} on {cfg.get('task')}")
         if not io.has_checkpoint(run):
             fail(f"--test-on: {run} has no checkpoint ({io.CHECKPOINT}) to load the policies from")
@@ -235,13 +235,14 @@ def test_on(args) -> int:
     cli.use_compilation_cache()
     import jax
 
-    from mjxa2 import uof
+    from mjxa2 import hac, uof
     for run, cfg, env in jobs:
         state = io.load_checkpoint(run, cli_uof.template(cfg, env))
         n = args.test_episodes or cfg["run"]["test_episodes"]
         task, low, high, ucfg, _ = cli_uof.build(dict(cfg, run=dict(cfg["run"], test_episodes=n)),
                                                  test_env)
-        evaluate = jax.jit(jax.vmap(uof.make_evaluate(task, low, high, ucfg)))
+        loop = hac if cfg["experiment"] == "hac" else uof
+        evaluate = jax.jit(jax.vmap(loop.make_evaluate(task, low, high, ucfg)))
         members = cfg["members"]
         keys = jax.random.split(jax.random.PRNGKey(args.test_seed), len(members))
         m = jax.tree.map(lambda x: np.asarray(x).tolist(),
@@ -254,14 +255,16 @@ def test_on(args) -> int:
               f"{args.test_seed})")
         every = "success_all_goals" in m        # the authors' test: each subtask's goal in turn
         print(f"{'member':<32}{'success':>9}{'own task':>10}{'demo chain':>12}"
-              + (f"{'every goal':>12}" if every else "") + "  subtasks")
+              + (f"{'every goal':>12}" if every else "")
+              + ("  subtasks" if "subtask_success" in m else ""))
         for i, mem in enumerate(members):
             name = " ".join(f"{k}={v}" for k, v in mem.items())
             print(f"{name:<32}{m['success'][i]:9.3f}"
                   + (f"{own[i]:10.3f}" if own else f"{'':>10}")
                   + f"{m['low_success'][i]:12.3f}"
-                  + (f"{m['success_all_goals'][i]:12.3f}" if every else "") + "  "
-                  + " ".join(f"{x:.2f}" for x in m["subtask_success"][i]))
+                  + (f"{m['success_all_goals'][i]:12.3f}" if every else "")
+                  + ("  " + " ".join(f"{x:.2f}" for x in m["subtask_success"][i])
+                     if "subtask_success" in m else ""))
         sr = np.array(m["success"])
         print(f"{'mean ± std':<32}{sr.mean():9.3f} ± {sr.std():.3f}")
         out = run / f"test_on_{target}.json"

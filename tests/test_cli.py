@@ -376,7 +376,7 @@ def test_uof_run_stops_at_its_time_limit_and_resumes(tmp_path, capsys):
                         ([str(run), "--test-on", "9"], "valid: 1, 2, 3, 4, pyramid"),
                         ([str(run), "--test-episodes", "3"], "need --test-on TASK"),
                         ([str(ROOT / "bench" / "results" / "gdk25_fig4_9b"), "--test-on", "rbs1"],
-                         "needs a UOF run")):
+                         "needs a UOF or HAC run")):
         with pytest.raises(SystemExit) as e:
             eval_cli.main(argv)
         assert e.value.code == 2 and match in capsys.readouterr().err
@@ -384,7 +384,8 @@ def test_uof_run_stops_at_its_time_limit_and_resumes(tmp_path, capsys):
 
 def test_hac_run_reports_the_every_goal_tests(tmp_path, capsys):
     """``train.py hac`` end to end on task 1 (one tiny epoch): its tests of every subtask's
-    goal (⌈2 / 3⌉ = 1 episode per goal) reach the epoch line and metrics.jsonl."""
+    goal (⌈2 / 3⌉ = 1 episode per goal) reach the epoch line and metrics.jsonl; eval.py
+    --test-on rbs1 tests its checkpoint zero-shot on RBS 1."""
     from mjxa2 import io
 
     run = tmp_path / "hac"
@@ -398,6 +399,13 @@ def test_hac_run_reports_the_every_goal_tests(tmp_path, capsys):
     np.testing.assert_allclose(row["success_all_goals"], by_goal.mean(1), atol=1e-6)
     assert np.asarray(row["low_success_by_goal"]).shape == (1, 3)
     assert {"success", "low_success", "high_loss", "physics_faults"} <= set(row)
+    capsys.readouterr()
+    assert eval_cli.main([str(run), "--test-on", "rbs1", "--test-episodes", "3"]) == 0
+    assert "trained on uof_task1 for 1 epoch(s), tested on uof_rbs1" in capsys.readouterr().out
+    res = json.loads((run / "test_on_uof_rbs1.json").read_text())
+    assert res["epoch"] == 1 and res["own_task_success"] == row["success"]
+    assert all(abs(3 * x - round(3 * x)) < 1e-5 for x in res["success"] + res["low_success"])
+    assert np.asarray(res["success_by_goal"]).shape == (1, 3)
 
 
 def test_also_adds_grid_points_to_one_program(tmp_path, capsys):
