@@ -2,10 +2,11 @@
 # One ≤ 10-minute GPU call: does a CUDA graph (XLA command buffer) of the whole physics step pay,
 # now that `--solver-loop fixed` leaves no data-dependent `while` in it? The loop is
 # latency-bound (500 sequential substeps per cycle at a batch of 512), so launch gaps are the
-# suspect. First the raw mjx.step latency at batch 512 (32 seeds × 16 envs) for each setting
-# (one process each: XLA reads its flags at start), then the whole A2-SAC loop on BlockStack
-# for the default, the fastest command-buffer setting of the first part and the fixed loop
-# alone, in the same call (as many as BUDGET seconds allow).
+# suspect (with `--xla_gpu_command_buffer_unroll_loops`, loops of known trip count are recorded
+# into the graph iteration by iteration). First the raw mjx.step latency at batch 512 (32 seeds
+# × 16 envs) for each setting (one process each: XLA reads its flags at start), then the whole
+# A2-SAC loop on BlockStack for the default, the fastest command-buffer setting of the first
+# part and the fixed loop alone, in the same call (as many as BUDGET seconds allow).
 #   OUT=$OUT bash bench/gpu_cmdbuf_call.sh          (carry [".whl"]; no pip line needed)
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1
@@ -21,12 +22,14 @@ VARIANTS=(
   "while|while||"
   "fixed|fixed||"
   "fixed_cmdbuf_all|fixed||$CB_ALL"
+  "fixed_cmdbuf_unroll|fixed||$CB_ALL --xla_gpu_command_buffer_unroll_loops=true"
   "while_cmdbuf_all|while||$CB_ALL"
   "fixed_no_cmdbuf|fixed||--xla_gpu_enable_command_buffer="
 )
 for v in "${VARIANTS[@]}"; do
   IFS='|' read -r label loop extra flags <<< "$v"
-  XLA_FLAGS="$flags" timeout 90 python3 bench/mjx_latency.py --batch "${LAT_BATCH:-512}" --steps 20 --iterations 2 \
+  left=$((BUDGET - SECONDS)); (( left > 30 )) || { echo "no time left for $label" | tee -a "$OUT/ab_choice.txt"; break; }
+  XLA_FLAGS="$flags" timeout $(( left < 90 ? left : 90 )) python3 bench/mjx_latency.py --batch "${LAT_BATCH:-512}" --steps 20 --iterations 2 \
     --ls-iterations 4 --solver-loop "$loop" $extra --label "$label" 2>>"$OUT/latency_stderr.txt" \
     | tee -a "$OUT/mjx_latency.jsonl" || echo "{\"label\": \"$label\", \"failed\": true}" | tee -a "$OUT/mjx_latency.jsonl"
 done
@@ -35,7 +38,7 @@ grep -v "Failed to import" "$OUT/latency_stderr.txt" | tail -n 20 > "$OUT/latenc
 best=$(python3 - "$OUT/mjx_latency.jsonl" <<'EOF'
 import json, sys
 rows = [json.loads(l) for l in open(sys.argv[1]) if l.startswith("{")]
-ok = [r for r in rows if "ms_per_substep" in r and "cmdbuf_all" in r["label"]]
+ok = [r for r in rows if "ms_per_substep" in r and "cmdbuf" in r["label"] and "no_cmdbuf" not in r["label"]]
 print(min(ok, key=lambda r: r["ms_per_substep"])["label"] if ok else "")
 EOF
 )
