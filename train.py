@@ -2,7 +2,8 @@
 ``python train.py uof --help``) or ``python train.py hac [options]`` (the HAC baseline).
 
 With no arguments: A2 (``adae``) DQN on GridDoorKey-15 with 3 seeds in one vmapped program, on
-the thesis schedule shortened from 30 to 12 epochs (4–7 minutes on a 2-core CPU).
+the thesis schedule shortened from 30 to 12 epochs (6–11 minutes on the 2-core CPUs seen; it
+stops, checkpoint saved, after the last epoch that ends within 9 minutes — ``--resume`` goes on).
 Every run writes ``config.json``, ``metrics.jsonl`` and a checkpoint into ``--out``;
 ``--resume`` continues it. Bad input exits with code 2 and one line, before any compilation.
 """
@@ -19,6 +20,10 @@ from mjxa2 import cli
 
 EXPERIMENTS = ("a2", "uof", "hac", "gam")
 DEFAULT_TASK, DEFAULT_EPOCHS = "grid_door_key_15", 12
+# the default job (default task and epochs) stops, checkpoint saved, after the last epoch that
+# ends within this many seconds, unless --time-limit says otherwise: 12 epochs take 6–11 min on
+# the 2-core CPUs seen, and the job must end within 10 (on the slowest, ≈ 9 of its 12 epochs)
+DEFAULT_JOB_TIME_LIMIT = 540.0
 
 
 def fail(message: str):
@@ -63,9 +68,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="run directory (default runs/<task>-<agent>-<variant>-<time>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--checkpoint-every", type=int, default=1, help="epochs between checkpoints (0: none)")
-    p.add_argument("--time-limit", type=float, default=0, metavar="SECONDS",
+    p.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
                    help="stop (checkpoint saved) after the last epoch that ends within SECONDS "
-                        "of the start (0: no limit)")
+                        f"of the start (0: no limit; default {DEFAULT_JOB_TIME_LIMIT:g} for the "
+                        "default job — default task and epochs — else 0)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -110,7 +116,7 @@ def validate(args) -> dict:
                              ("--checkpoint-every", args.checkpoint_every, 0)):
         if value < low:
             fail(f"{name} must be >= {low}, got {value}")
-    if args.time_limit < 0:
+    if args.time_limit is not None and args.time_limit < 0:
         fail(f"--time-limit must be >= 0 seconds, got {args.time_limit:g}")
     if args.buffer < 1:
         fail(f"--buffer must be >= 1 transition, got {args.buffer:g}")
@@ -182,6 +188,13 @@ def resolve_out(args, config: dict) -> Path:
     return out
 
 
+def time_limit(args) -> float:
+    """``--time-limit``, or for the default job (default task and epochs) its 10-minute guard."""
+    if args.time_limit is not None:
+        return args.time_limit
+    return DEFAULT_JOB_TIME_LIMIT if args.task == DEFAULT_TASK and args.epochs is None else 0.0
+
+
 def main(argv=None) -> int:
     started = time.monotonic()   # --time-limit counts from here
     argv = sys.argv[1:] if argv is None else argv
@@ -237,7 +250,7 @@ def main(argv=None) -> int:
     t0 = time.time()
     bar = tqdm(range(start_epoch, config["epochs"]), initial=start_epoch, total=config["epochs"],
                desc="epochs", disable=args.quiet, dynamic_ncols=True)
-    stop = cli.StopAtEpochEnd(say=tqdm.write, time_limit=args.time_limit, start=started)
+    stop = cli.StopAtEpochEnd(say=tqdm.write, time_limit=time_limit(args), start=started)
     with stop:
         for epoch in bar:
             state, m = train_epoch(state)

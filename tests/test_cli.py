@@ -239,8 +239,14 @@ def test_resume_matches_straight_run(tmp_path, capsys, monkeypatch):
 
 def test_time_limit_stops_before_an_epoch_that_would_overrun_it(tmp_path):
     """--time-limit: stop (and checkpoint) after the last epoch whose successor, judged by the
-    latest epoch's duration and checkpoint save time, would end past the limit."""
+    latest epoch's duration and checkpoint save time, would end past the limit. The default job
+    (default task and epochs) has a limit of its own, that any --time-limit replaces."""
     from mjxa2 import cli, io
+
+    limit = lambda argv: train.time_limit(train.build_parser().parse_args(argv))
+    assert limit([]) == limit(["--resume"]) == train.DEFAULT_JOB_TIME_LIMIT < 600
+    assert limit(["--time-limit", "0"]) == 0 and limit(["--time-limit", "7"]) == 7
+    assert limit(["--epochs", "12"]) == limit(["--task", "grid_door_key_25"]) == 0
 
     now = [0.0]
     said = []
