@@ -8,6 +8,7 @@
 # A2-SAC loop on BlockStack for the default, the fastest command-buffer setting of the first
 # part and the fixed loop alone, in the same call (as many as BUDGET seconds allow).
 #   OUT=$OUT bash bench/gpu_cmdbuf_call.sh          (carry [".whl"]; no pip line needed)
+# (a CPU dry run with tiny shapes: LAT_BATCH=2 TRAIN_SEEDS=1 TRAIN_EXTRA=--smoke BUDGET=900)
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1
 python3 -c "import mujoco.mjx, brax" 2>/dev/null || python3 -m pip install -q --no-index --no-deps \
