@@ -18,6 +18,10 @@ EXTRA=${EXTRA:-}      # more train.py options, e.g. a tiny schedule for a smoke 
 # ALSO: more grid points in each program, blocks separated by "|" (train.py --also), e.g. the
 # ablations beside the variants at ≈ no extra GPU time (members are batched, the loop is
 # latency-bound): ALSO="variant=ad eta=0.25,0.5,1.0|variant=adae tau_s=0.1,0.5,0.7,0.9,1.0"
+# GRID: the program's own grid, NAME=V1,V2 items separated by spaces (train.py --grid, Cartesian),
+# e.g. an η ablation alone: GRID="variant=ad eta=0.25,0.5,0.75,1.0"
+grid=()
+for g in ${GRID:-variant=vanilla,ad,adae}; do grid+=(--grid "$g"); done
 also=()
 IFS='|' read -ra blocks <<< "${ALSO:-}"
 for b in "${blocks[@]}"; do also+=(--also "$b"); done
@@ -41,7 +45,7 @@ for pair in $PAIRS; do
   if [[ -f "$run/checkpoint.npys" || -f "$run/checkpoint.msgpack" ]]; then resume=(--resume)
   elif [[ -d "$run" ]]; then rm -rf "$run"; fi   # killed before its first checkpoint: start over
   ${TIMEOUT:+timeout -k 30 --signal=INT $((TIMEOUT + KILL_AFTER))} python train.py a2 --task "$task" \
-    --agent "$agent" --grid variant=vanilla,ad,adae --seeds "$SEEDS" --epochs "$epochs" \
+    --agent "$agent" "${grid[@]}" --seeds "$SEEDS" --epochs "$epochs" \
     --checkpoint-every "$CKPT" --quiet --out "$run" ${TIMEOUT:+--time-limit $TIMEOUT} \
     "${also[@]}" "${resume[@]}" $EXTRA >> "$OUT_DIR/$task-$agent.log" 2>&1 &
 done
