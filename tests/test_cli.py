@@ -535,8 +535,10 @@ def test_eval_draws_one_panel_per_run(tmp_path, capsys):
 
 def test_fig4_9_manipulation_script_resumes_in_chunks(tmp_path):
     """The GPU script's back-to-back calls: the second call continues the run to EPOCHS (the
-    mechanics are task-independent: GridDoorKey keeps the test cheap)."""
-    env = dict(os.environ, PAIRS="grid_door_key_15:dqn", SEEDS="1", ALSO="variant=ad eta=0.25",
+    mechanics are task-independent: GridDoorKey keeps the test cheap); GRID replaces the
+    program's own grid (Fig. 4.9's variants by default), ALSO adds points to it."""
+    env = dict(os.environ, PAIRS="grid_door_key_15:dqn", SEEDS="1", GRID="variant=ad eta=0.5,1.0",
+               ALSO="variant=adae",
                EXTRA="--cycles 1 --episodes 2 --updates-per-cycle 2 --test-episodes 2 --buffer 2000")
     for epochs in (1, 2):
         r = subprocess.run(["bash", str(ROOT / "bench" / "fig4_9_manipulation.sh"), str(tmp_path)],
@@ -544,7 +546,9 @@ def test_fig4_9_manipulation_script_resumes_in_chunks(tmp_path):
                            text=True, timeout=900)
         assert r.returncode == 0, (tmp_path / "grid_door_key_15-dqn.log").read_text()[-2000:]
     rows = [json.loads(l) for l in (tmp_path / "grid_door_key_15-dqn" / "metrics.jsonl").open()]
-    assert [r["epoch"] for r in rows] == [1, 2] and len(rows[0]["success"]) == 4  # 3 + ALSO
+    assert [r["epoch"] for r in rows] == [1, 2] and len(rows[0]["success"]) == 3  # 2 + ALSO
+    members = json.loads((tmp_path / "grid_door_key_15-dqn" / "config.json").read_text())["members"]
+    assert [(m["variant"], m["eta"]) for m in members] == [("ad", 0.5), ("ad", 1.0), ("adae", 0.75)]
     assert "resumed from epoch 1" in (tmp_path / "grid_door_key_15-dqn.log").read_text()
 
 
