@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Thesis Fig. 4.9, manipulation panels, on one GPU: for each (task, agent) one program of
-# vanilla / ad / adae × SEEDS seeds; the programs run side by side. They share the GPU by time
+# vanilla / ad / adae (or GRID) × SEEDS seeds; the programs run side by side. They share the GPU by time
 # slices, not concurrently: on one H100, six programs took ≈ 200 s per epoch each and two took
 # ≈ 65 s (bench/results/fig4_9_six_programs_gpu_2ep, chest_push_*_gpu_12ep), the same total, so
 # pick PAIRS that can finish. Re-running continues every run from its last checkpoint up to
