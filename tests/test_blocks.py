@@ -2,6 +2,8 @@
 and a scripted controller that stacks both blocks — proof that the task is solvable, the
 subgoals are right and grasps hold in MJX."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -144,15 +146,14 @@ def test_fixed_solver_loop_gives_the_same_physics(env, scripted):
     loose = mjx.put_model(m)
     m.opt.tolerance = tol
 
-    def step(sys, patched=False):
-        def f(d):
-            with fixed_solver.patched(patched):
-                return mjx.step(sys, d).qacc
-        return jax.jit(jax.vmap(f))(d)
+    @functools.partial(jax.jit, static_argnums=2)
+    def step(sys, d, patched=False):     # sys an argument: both models share one compile
+        with fixed_solver.patched(patched):
+            return jax.vmap(lambda d: mjx.step(sys, d).qacc)(d)
 
-    stopped_early = step(loose)
-    assert not np.allclose(stopped_early, step(env.sys), atol=1e-3)
-    np.testing.assert_array_equal(step(loose, patched=True), stopped_early)
+    stopped_early = step(loose, d)
+    assert not np.allclose(stopped_early, step(env.sys, d), atol=1e-3)
+    np.testing.assert_array_equal(step(loose, d, True), stopped_early)
 
     one = jax.tree.map(lambda x: x[:2], scripted[0])
     act = jnp.zeros((2, env.action_size))
