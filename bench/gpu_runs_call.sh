@@ -37,10 +37,19 @@ if [[ ${PROBE:-0} == 1 ]]; then
 fi
 nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv -l 20 > "$OUT/smi.csv" &
 smi=$!
+# $OUT returns at most 8 files: the runs' configs, metrics and logs travel as one archive,
+# refreshed every minute, so that a call cut short (the session's device time spent, the
+# machine taken back) still returns the epochs it finished
+snapshot() {
+  tar czf "$OUT/runs.partial.tgz" --exclude='*.npys*' --exclude='*.msgpack*' --exclude='*.npz' \
+    "$RUNS" 2>/dev/null && mv "$OUT/runs.partial.tgz" "$OUT/runs.tgz"
+}
+( while sleep "${SNAPSHOT_S:-60}"; do snapshot; done ) &
+snap=$!
 TIMEOUT=${RUN_S:-400} bash "$SCRIPT" "$RUNS"
-kill $smi
-# $OUT returns at most 8 files: the runs' configs, metrics and logs travel as one archive
-tar czf "$OUT/runs.tgz" --exclude='*.npys*' --exclude='*.msgpack*' --exclude='*.npz' "$RUNS"
+kill $smi $snap
+wait $snap 2>/dev/null
+snapshot
 # the compiled programs, if they fit what $OUT returns (16 MiB a file)
 tar czf "$OUT/jax_cache.tgz" -C "$JAX_COMPILATION_CACHE_DIR" . 2>/dev/null
 [[ $(stat -c %s "$OUT/jax_cache.tgz" 2>/dev/null || echo 0) -le 16000000 ]] || rm -f "$OUT/jax_cache.tgz"
