@@ -40,9 +40,9 @@ smi=$!
 # $OUT returns at most 8 files: the runs' configs, metrics and logs travel as one archive,
 # refreshed every minute, so that a call cut short (the session's device time spent, the
 # machine taken back) still returns the epochs it finished
-snapshot() {
-  tar czf "$OUT/runs.partial.tgz" --exclude='*.npys*' --exclude='*.msgpack*' --exclude='*.npz' \
-    "$RUNS" 2>/dev/null && mv "$OUT/runs.partial.tgz" "$OUT/runs.tgz"
+snapshot() {     # one temporary file per shell: a tar left running by the killed loop can't clash
+  tar czf "$OUT/runs.$BASHPID.tgz" --exclude='*.npys*' --exclude='*.msgpack*' --exclude='*.npz' \
+    "$RUNS" 2>/dev/null && mv "$OUT/runs.$BASHPID.tgz" "$OUT/runs.tgz"
 }
 ( while sleep "${SNAPSHOT_S:-60}"; do snapshot; done ) &
 snap=$!
