@@ -22,7 +22,7 @@ EXPERIMENTS = ("a2", "uof", "hac", "gam")
 DEFAULT_TASK, DEFAULT_EPOCHS = "grid_door_key_15", 12
 # the default job (default task and epochs) stops, checkpoint saved, after the last epoch that
 # ends within this many seconds, unless --time-limit says otherwise: 12 epochs take 6–11 min on
-# the 2-core CPUs seen, and the job must end within 10 (on the slowest, 10–11 of its 12 epochs)
+# the 2-core CPUs seen, and the job must end within 10 (on the slowest, 9–11 of its 12 epochs)
 DEFAULT_JOB_TIME_LIMIT = 540.0
 
 
