@@ -249,6 +249,26 @@ def template(config: dict, env):
     return jax.eval_shape(init, keys, member_params(config, 0))
 
 
+_PROGRAMS: dict = {}
+
+
+def program(config: dict):
+    """The run's env, option task and jitted ``init`` / ``train_epoch``, built once per process
+    for each run (its config less the resumable keys): a ``--resume`` in the same process, as
+    the tests' stop-and-resume, reuses the traced epoch instead of tracing it again."""
+    import json
+
+    from mjxa2 import io
+    key = json.dumps(io.to_jsonable({k: v for k, v in config.items() if k not in _RESUMABLE}),
+                     sort_keys=True)
+    if key not in _PROGRAMS:
+        env = cli.make_env(config)
+        task, low, high, cfg, vmapped = build(config, env)
+        _PROGRAMS.clear()                         # one run's program at a time
+        _PROGRAMS[key] = (env, task, *vmapped(task, low, high, cfg))
+    return _PROGRAMS[key]
+
+
 def main(argv=None, experiment: str = "uof") -> int:
     started = time.monotonic()   # --time-limit counts from here
     args = build_parser(experiment).parse_args(argv)
@@ -277,8 +297,7 @@ def main(argv=None, experiment: str = "uof") -> int:
     import numpy as np
     from tqdm import tqdm
 
-    env = cli.make_env(config)
-    task, low, high, cfg, vmapped = build(config, env)
+    env, task, init, train_epoch = program(config)
     config["env"] = dataclasses.asdict(env.config)
     config["versions"] = {"jax": jax.__version__, "device": str(jax.devices()[0].device_kind)}
     n = len(config["members"])
@@ -286,7 +305,6 @@ def main(argv=None, experiment: str = "uof") -> int:
           f"{n} member(s), {config['epochs']} epochs → {out}")
     print("config:", {k: v for k, v in config.items() if k != "members"})
 
-    init, train_epoch = vmapped(task, low, high, cfg)
     keys = jax.vmap(jax.random.PRNGKey)(np.array([m["seed"] for m in config["members"]]))
     state = init(keys, member_params(config, 0))
     start = 0
