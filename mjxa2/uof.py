@@ -65,8 +65,9 @@ class OptionTask(NamedTuple):
     -> (I,)``: the desired high-level goal g_H+ (binary); ``outcome(state)``: which of the
     ``num_outcomes`` outcomes the episode asks for (the separated high-level baseline keeps one
     policy per outcome); ``subtask_high_goal(state, i) -> (I,)``: the desired high-level goal
-    of subtask i (thesis 5.3.2's g_H+ list; None where the task has no such list). m_H(s) is
-    derived: subtask i is achieved where ``goal_achieved(m_L(s), option_goals(s)[i])``.
+    of subtask i (thesis 5.3.2's g_H+ list; None where the task has no such list);
+    ``chain_length``: K where it is known without tracing the task (None: read off ``chain``).
+    m_H(s) is derived: subtask i is achieved where ``goal_achieved(m_L(s), option_goals(s)[i])``.
     """
     env: Any
     num_options: int
@@ -76,6 +77,7 @@ class OptionTask(NamedTuple):
     num_outcomes: int = 1
     outcome: Callable = lambda s: jnp.int32(0)
     subtask_high_goal: Callable | None = None
+    chain_length: int | None = None
 
 
 def chain_task(env) -> OptionTask:
@@ -83,7 +85,7 @@ def chain_task(env) -> OptionTask:
     the desired high-level goal is "the final subgoal achieved" (one-hot of the last)."""
     I = env.num_subgoals
     return OptionTask(env, I, env.subgoals, lambda s: jnp.arange(I, dtype=jnp.int32),
-                      lambda s: jax.nn.one_hot(I - 1, I))
+                      lambda s: jax.nn.one_hot(I - 1, I), chain_length=I)
 
 
 def stacking_task(env) -> OptionTask:
@@ -92,7 +94,8 @@ def stacking_task(env) -> OptionTask:
     chains = jnp.asarray(env.chains, jnp.int32)
     return OptionTask(env, env.num_subtasks, env.subtask_goals,
                       lambda s: chains[s.info["outcome"]], env.high_desired_goal,
-                      env.num_outcomes, lambda s: s.info["outcome"], env.high_goal_of_subtask)
+                      env.num_outcomes, lambda s: s.info["outcome"], env.high_goal_of_subtask,
+                      chains.shape[1])
 
 
 def option_task(env) -> OptionTask:
@@ -353,6 +356,8 @@ def _where_tree(mask, new, old):
 
 def chain_length(task: OptionTask) -> int:
     """K: the number of subtasks in an episode's chain."""
+    if task.chain_length is not None:
+        return task.chain_length
     return jax.eval_shape(lambda k: task.chain(task.env.reset(k)), jax.random.PRNGKey(0)).shape[0]
 
 

@@ -18,6 +18,7 @@ import pytest
 
 import envs_mjx
 from envs_mjx import scene, stacking
+from mjxa2 import uof
 
 RBS = (0.015, 0.035)
 #: rollout key -> (task, config overrides, envs)
@@ -186,6 +187,8 @@ def test_reset_layout(name):
     np.testing.assert_array_equal(np.asarray(s0.info["high_goal"]),
                                   np.eye(env.num_subtasks)[end])
     assert len(set(np.asarray(s0.info["outcome"]).tolist())) == env.num_outcomes
+    task = uof.option_task(env)                  # K given statically is the chain's length
+    assert jax.vmap(task.chain)(s0).shape == (n, task.chain_length)
 
 
 @pytest.mark.parametrize("name", list(ROLLED))
