@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 import time
 from pathlib import Path
@@ -256,8 +257,6 @@ def program(config: dict):
     """The run's env, option task and jitted ``init`` / ``train_epoch``, built once per process
     for each run (its config less the resumable keys): a ``--resume`` in the same process, as
     the tests' stop-and-resume, reuses the traced epoch instead of tracing it again."""
-    import json
-
     from mjxa2 import io
     key = json.dumps(io.to_jsonable({k: v for k, v in config.items() if k not in _RESUMABLE}),
                      sort_keys=True)

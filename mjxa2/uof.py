@@ -95,7 +95,7 @@ def stacking_task(env) -> OptionTask:
     return OptionTask(env, env.num_subtasks, env.subtask_goals,
                       lambda s: chains[s.info["outcome"]], env.high_desired_goal,
                       env.num_outcomes, lambda s: s.info["outcome"], env.high_goal_of_subtask,
-                      chains.shape[1])
+                      env.num_subgoals)
 
 
 def option_task(env) -> OptionTask:
