@@ -272,6 +272,13 @@ def main(argv=None) -> int:
             if faults:
                 line += f"  physics faults {faults} (episodes dropped)"
             tqdm.write(line)
+            overflows = int(np.sum(m.get("physics_overflows", 0))
+                            + np.sum(m.get("eval_physics_overflows", 0)))
+            if overflows:
+                tqdm.write(f"WARNING: the physics ran out of contact room in {overflows} episodes "
+                           f"of epoch {epoch + 1} (MuJoCo Warp dropped contacts; those episodes "
+                           f"were dropped as faults): envs_mjx.scene.physics_capacity "
+                           f"underestimates this scene")
             if stop.end_epoch(out, state, epoch + 1, config["epochs"], config["checkpoint_every"]):
                 break
     bar.close()

@@ -30,6 +30,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
+from envs_mjx.core import where_batch  # noqa: E402
 from mjxa2 import cli, io, loop  # noqa: E402
 
 PICK, ABOVE = 1, 2
@@ -77,7 +78,7 @@ def make_probe(env, agent, key, E, steps):
         def scripted(c, _):
             s, done = c
             nxt = jax.vmap(env.step)(s, jax.vmap(env.scripted_action)(s))
-            nxt = loop._where_tree(~done, nxt, s)
+            nxt = where_batch(~done, nxt, s)
             hit = env.goal_achieved(nxt.obs["achieved_goal"], sub(nxt)[:, PICK])
             return (nxt, done | hit), None
         (s, picked), _ = jax.lax.scan(scripted, (s, jnp.zeros(E, bool)), None, length=T)

@@ -37,6 +37,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
+from envs_mjx.core import where_batch  # noqa: E402
 from mjxa2 import cli, loop  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -92,7 +93,7 @@ def lift(env, n, key, steps=8):
         def scripted(c, _):            # until pick is achieved, then hold the state
             s, done = c
             nxt = jax.vmap(env.step)(s, jax.vmap(env.scripted_action)(s))
-            nxt = loop._where_tree(~done, nxt, s)
+            nxt = where_batch(~done, nxt, s)
             g = jax.vmap(env.subgoals)(nxt)[:, PICK]
             return (nxt, done | env.goal_achieved(nxt.obs["achieved_goal"], g)), None
         (s, picked), _ = jax.lax.scan(scripted, (s, jnp.zeros(n, bool)), None, length=T)

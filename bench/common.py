@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
 import time
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -34,3 +37,25 @@ def card_name() -> str:
     """The accelerator's name for result files (``cpu`` off the GPU)."""
     dev = jax.devices()[0]
     return dev.device_kind.replace(" ", "_") if dev.platform == "gpu" else "cpu"
+
+
+def commit() -> str:
+    """The commit the benchmark ran on: ``git rev-parse --short HEAD`` (with ``+dirty`` for a
+    changed tree), else ``$MJXA2_COMMIT`` (a copy of the tree without ``.git``), else unknown."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, text=True,
+                              capture_output=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=root, text=True, capture_output=True).stdout.strip()
+        return head + ("+dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return os.environ.get("MJXA2_COMMIT", "unknown")
+
+
+def with_impl(env_cfg_scene, impl: str, worlds: int):
+    """A task's scene config on physics ``impl`` (jax | warp | auto), sized for ``worlds``."""
+    import dataclasses
+
+    from envs_mjx import scene
+    return dataclasses.replace(env_cfg_scene, impl=scene.resolve_impl(impl), worlds=worlds)

@@ -2,6 +2,7 @@
 
     python bench/env_throughput.py [--tasks block_stack,chest_push,chest_pick_and_place]
                                    [--envs 1024,4096,16384] [--steps 20] [--out bench/results]
+                                   [--impl jax,warp]
 
 For each task and batch: control steps/s of the vmapped ``env.step`` (mocap interpolation,
 finger targets, observation, goal, reward) and, for the same model, the same substeps and the
@@ -10,6 +11,10 @@ moved to the same targets (the solver's work depends on the motion) — the phys
 ``ratio`` = env / raw (the issue's target: ≥ 0.9). Both start from the task's reset
 states, run ``--steps`` control steps in one ``lax.scan`` (random actions, drawn beforehand so
 that neither side pays for the RNG), and are timed after compilation, best of 3.
+``--impl``: the physics implementations to time, each on the same scenes (MuJoCo Warp's data
+sized for the batch, :func:`envs_mjx.scene.physics_capacity`); every record names its ``impl``,
+the commit, and ``overflowed_worlds`` — worlds whose physics ran out of contact room in either
+run (a record with any is no measurement: the physics dropped contacts; the run then fails).
 Writes ``env_throughput_<card>.json``: a list of records.
 """
 
@@ -29,6 +34,7 @@ import numpy as np  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
 import envs_mjx  # noqa: E402
+from bench.common import commit, with_impl  # noqa: E402
 from envs_mjx import scene  # noqa: E402
 
 MJX_TASKS = ("block_stack", "chest_push", "chest_pick_and_place")
@@ -54,7 +60,7 @@ def measure(env, n: int, steps: int) -> dict:
     def run_env(s, acts):
         s, r = jax.lax.scan(lambda s, a: (lambda t: (t, t.reward.sum()))(jax.vmap(env.step)(s, a)),
                             s, acts)
-        return r.sum()
+        return r.sum(), jnp.sum(jax.vmap(env.physics_overflow)(s))
 
     lo, hi, gq = jnp.array(scene.WORKSPACE_LO), jnp.array(scene.WORKSPACE_HI), env._gripper_qpos
 
@@ -70,12 +76,15 @@ def measure(env, n: int, steps: int) -> dict:
             d = jax.lax.fori_loop(0, n_sub, lambda _, x: jax.vmap(mjx.step, (None, 0))(sys_, x), d)
             return d, d.qpos[:, 0].sum()
         d, q = jax.lax.scan(control, d, acts)
-        return q.sum()
+        return q.sum(), jnp.sum(jax.vmap(env.data_overflow)(d))
 
     t_env = _best(run_env, (states, actions))
     t_raw = _best(run_raw, (states.pipeline_state, actions))
+    over_env = int(run_env(states, actions)[1])
+    over_raw = int(run_raw(states.pipeline_state, actions)[1])
     env_rate, raw_rate = n * steps / t_env, n * steps / t_raw
-    return {"task": env.__class__.__name__, "batch": n, "substeps": n_sub,
+    return {"task": env.__class__.__name__, "batch": n, "substeps": n_sub, "impl": env.scene.impl,
+            "overflowed_worlds": over_env + over_raw,
             "timestep": env.scene.timestep, "control_steps": steps,
             "env_steps_per_s": round(env_rate, 1), "raw_mjx_steps_per_s": round(raw_rate, 1),
             "ratio": round(env_rate / raw_rate, 3)}
@@ -88,7 +97,13 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=20)
     p.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
     p.add_argument("--smoke", action="store_true", help="tiny CPU run (tests)")
+    p.add_argument("--impl", default="jax", help="physics implementations, comma-separated: "
+                                                 "jax, warp, auto")
     a = p.parse_args(argv)
+    impls = a.impl.split(",")
+    if any(i not in scene.IMPLS for i in impls):
+        print(f"unknown --impl {a.impl!r}; valid: {', '.join(scene.IMPLS)}", file=sys.stderr)
+        return 2
     tasks = a.tasks.split(",")
     bad = [t for t in tasks if t not in envs_mjx.names()]
     if bad:
@@ -101,15 +116,24 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"env_throughput_{card}.json"
     records = []
+    overflowed = 0
     for task in tasks:
-        env = envs_mjx.make(task)
         for n in sizes:
-            r = measure(env, n, steps)
-            r.update(task=task, device=jax.devices()[0].device_kind, jax=jax.__version__)
-            records.append(r)
-            print(json.dumps(r), flush=True)
-            path.write_text(json.dumps(records, indent=1))   # partial results survive a timeout
+            for impl in impls:
+                env = envs_mjx.make(task, scene=with_impl(envs_mjx.default_config(task).scene,
+                                                          impl, n))
+                r = measure(env, n, steps)
+                r.update(task=task, device=jax.devices()[0].device_kind, jax=jax.__version__,
+                         commit=commit())
+                records.append(r)
+                overflowed += r["overflowed_worlds"]
+                print(json.dumps(r), flush=True)
+                path.write_text(json.dumps(records, indent=1))   # partial results survive a timeout
     print(f"wrote {path}")
+    if overflowed:
+        print(f"error: {overflowed} worlds ran out of contact room: those records measure "
+              f"physics that dropped contacts", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -7,7 +7,12 @@ runs the task's test length (the UOF stacking tasks) or its episode length.
 
     python bench/solver_settings.py [--tasks block_stack,chest_push,chest_pick_and_place]
                                     [--settings 4/8,2/4,1/4,4/8@0.008x5] [--envs 64]
-                                    [--out bench/results]
+                                    [--out bench/results] [--impl jax,warp]
+
+``--impl``: the physics implementations to run each setting under (the same scenes and
+episodes; MuJoCo Warp's data sized for the batch): the scripted controllers' solved share under
+both is the equivalence check of MuJoCo Warp against MJX-JAX. Overflowed episodes (dropped
+contacts) count as physics faults and are reported as ``overflows``.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs_mjx  # noqa: E402
+from bench.common import commit  # noqa: E402
 from envs_mjx import scene  # noqa: E402
 
 
@@ -35,15 +41,17 @@ def solved(env, n, seed=0):
         def body(s, _):
             nxt = jax.vmap(env.step)(s, jax.vmap(env.scripted_action)(s))
             hit = env.goal_achieved(nxt.obs["achieved_goal"], jax.vmap(env.final_goal)(nxt))
-            return nxt, (hit, jax.vmap(env.physics_fault)(nxt))
+            return nxt, (hit, jax.vmap(env.physics_fault)(nxt),
+                         jax.vmap(env.physics_overflow)(nxt))
         steps = getattr(env.config, "test_episode_length", env.episode_length)
         return jax.lax.scan(body, s, None, length=steps)[1]
     f = jax.jit(run)
     jax.block_until_ready(f(jax.random.PRNGKey(seed + 1)))
     t = time.perf_counter()
-    hit, fault = jax.block_until_ready(f(jax.random.PRNGKey(seed)))
+    hit, fault, over = jax.block_until_ready(f(jax.random.PRNGKey(seed)))
     wall = time.perf_counter() - t
-    return int(np.asarray(hit).any(0).sum()), int(np.asarray(fault).any(0).sum()), wall
+    return (int(np.asarray(hit).any(0).sum()), int(np.asarray(fault).any(0).sum()),
+            int(np.asarray(over).any(0).sum()), wall)
 
 
 def main(argv=None) -> int:
@@ -51,6 +59,7 @@ def main(argv=None) -> int:
     p.add_argument("--tasks", default="block_stack,chest_push,chest_pick_and_place")
     p.add_argument("--settings", default="4/8,2/4,1/4", help="iterations/ls_iterations list")
     p.add_argument("--envs", type=int, default=64)
+    p.add_argument("--impl", default="jax", help="physics implementations: jax, warp, auto")
     p.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
     a = p.parse_args(argv)
     recs = []
@@ -58,18 +67,20 @@ def main(argv=None) -> int:
     path = Path(a.out) / f"solver_settings_{card}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     for task in a.tasks.split(","):
-        for setting in a.settings.split(","):
+        for setting, impl in [(x, i) for x in a.settings.split(",") for i in a.impl.split(",")]:
             solver, _, steps = setting.partition("@")
             it, ls = scene.parse_solver(solver)
             dt, n = (float(steps.split("x")[0]), int(steps.split("x")[1])) if steps else (0.004, 10)
             base = envs_mjx.default_config(task).scene
             env = envs_mjx.make(task, scene=dataclasses.replace(
-                base, iterations=it, ls_iterations=ls, timestep=dt, substeps=n))
-            ok, faults, wall = solved(env, a.envs)
-            r = {"task": task, "iterations": it, "ls_iterations": ls, "timestep": dt,
-                 "substeps": n, "envs": a.envs,
-                 "solved": ok, "physics_faults": faults, "batch_wall_s": round(wall, 3),
-                 "device": jax.devices()[0].device_kind}
+                base, iterations=it, ls_iterations=ls, timestep=dt, substeps=n,
+                impl=scene.resolve_impl(impl), worlds=a.envs))
+            ok, faults, overflows, wall = solved(env, a.envs)
+            r = {"task": task, "impl": env.scene.impl, "iterations": it, "ls_iterations": ls,
+                 "timestep": dt, "substeps": n, "envs": a.envs,
+                 "solved": ok, "physics_faults": faults, "overflows": overflows,
+                 "batch_wall_s": round(wall, 3), "device": jax.devices()[0].device_kind,
+                 "commit": commit()}
             recs.append(r)
             print(json.dumps(r), flush=True)
             path.write_text(json.dumps(recs, indent=1) + "\n")

@@ -4,7 +4,7 @@ split, GPU memory and compile time for several seed counts in one program.
     python bench/train_throughput.py [--task block_stack] [--agent sac] [--seeds 1,8,32,64]
                                      [--cycles 10] [--out bench/results]
                                      [--substeps N] [--solver IT/LS] [--no-split]
-                                     [--no-presample]
+                                     [--no-presample] [--impl jax|warp|auto]
 
 Each seed count runs the thesis schedule's epoch shape (16 episodes per cycle, 640 updates per
 cycle, 30 + 30 test episodes, buffer 1e6 per seed) with ``--cycles`` cycles per call instead of
@@ -14,6 +14,9 @@ cycle, 30 + 30 test episodes, buffer 1e6 per seed) with ``--cycles`` cycles per 
 the tests once per ``--cycles`` cycles instead of once per 50, so it slightly overestimates).
 ``--substeps`` / ``--solver`` time cheaper physics (as ``train.py``'s options; the file name then
 ends in ``_s<N>_<IT>-<LS>``); ``--no-split`` skips the 0-update program (one compile, no split).
+``--impl``: the physics (MuJoCo Warp's data sized for each seed count's largest batch; the file
+name then ends in ``_warp``); every result records ``impl``, the commit and the overflow counts
+(``physics_overflows``: episodes whose physics dropped contacts — nonzero means no measurement).
 Writes ``train_throughput_<task>_<agent>_<card>.json``.
 """
 
@@ -32,8 +35,8 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs_mjx  # noqa: E402
-from bench.common import timed_epochs  # noqa: E402
-from mjxa2 import agents, loop  # noqa: E402
+from bench.common import commit, timed_epochs, with_impl  # noqa: E402
+from mjxa2 import agents, cli, loop  # noqa: E402
 
 THESIS_EPOCHS = {"block_stack": 101, "chest_push": 31, "chest_pick_and_place": 51}
 
@@ -61,6 +64,8 @@ def measure(env, agent, cfg, seeds, epochs, split=True):
             "train_state_gb": round(state_bytes / 2**30, 3),
             "peak_gpu_gb": round(stats["peak_bytes_in_use"] / 2**30, 3) if stats else None,
             "thesis_schedule_min": round(epochs * 50 * per_cycle / 60, 1),
+            "physics_overflows": int(np.sum(m["physics_overflows"])
+                                     + np.sum(m["eval_physics_overflows"])),
             "finite_loss": bool(np.all(np.isfinite(np.asarray(m["loss"]))))}
 
 
@@ -79,6 +84,7 @@ def main(argv=None) -> int:
     p.add_argument("--no-split", action="store_true", help="skip the collection-only program")
     p.add_argument("--no-presample", action="store_true",
                    help="draw each update's mini-batch inside the update scan (RunConfig.presample)")
+    p.add_argument("--impl", default="jax", help="physics: jax | warp | auto")
     a = p.parse_args(argv)
     if a.task not in THESIS_EPOCHS:
         print(f"unknown task {a.task!r}; valid: {', '.join(THESIS_EPOCHS)}", file=sys.stderr)
@@ -91,10 +97,12 @@ def main(argv=None) -> int:
         solver = None if a.solver is None else scene.parse_solver(a.solver)
         physics = scene.with_physics(envs_mjx.default_config(a.task).scene, a.substeps, solver,
                                      solver_loop=a.solver_loop)
+        impl = scene.resolve_impl(a.impl)
     except ValueError as e:
         print(e, file=sys.stderr)
         return 2
-    env = envs_mjx.make(a.task, scene=physics, **({"episode_length": 4} if a.smoke else {}))
+    small = {"episode_length": 4} if a.smoke else {}
+    env = envs_mjx.make(a.task, scene=physics, **small)
     agent = agents.make(a.agent, env)
     cfg = (loop.RunConfig(cycles=1, episodes=2, updates_per_cycle=2, buffer_capacity=400,
                           test_episodes=2) if a.smoke
@@ -107,15 +115,21 @@ def main(argv=None) -> int:
               "date": time.strftime("%Y-%m-%d"), "schedule": dataclasses.asdict(cfg),
               "substeps": env.scene.substeps, "timestep": env.scene.timestep,
               "solver": [env.scene.iterations, env.scene.ls_iterations],
-              "solver_loop": env.scene.solver_loop, "loop": []}
+              "solver_loop": env.scene.solver_loop, "impl": impl, "commit": commit(),
+              "loop": []}
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     tag = "" if a.substeps is None and solver is None else \
         f"_s{env.scene.substeps}_{env.scene.iterations}-{env.scene.ls_iterations}"
     tag += "_nopresample" if a.no_presample else ""
     tag += "_fixedloop" if env.scene.solver_loop == "fixed" else ""
+    tag += "_warp" if impl == "warp" else ""
     path = out / f"train_throughput_{a.task}_{a.agent}_{card}{tag}.json"
     for s in seeds:
+        if impl == "warp":   # the data sized for this program's largest physics batch
+            worlds = cli.physics_worlds({"members": [None] * s, "run": dataclasses.asdict(cfg)},
+                                        env.num_subgoals)
+            env = envs_mjx.make(a.task, scene=with_impl(physics, impl, worlds), **small)
         r = measure(env, agent, cfg, s, THESIS_EPOCHS[a.task], split=not a.no_split)
         result["loop"].append(r)
         print(json.dumps(r), flush=True)

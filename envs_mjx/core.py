@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 from brax.envs.base import Env, State
 
-__all__ = ["GoalEnv", "State", "make", "names", "default_config", "register"]
+__all__ = ["GoalEnv", "State", "make", "names", "default_config", "register", "where_batch"]
 
 
 class GoalEnv(Env, abc.ABC):
@@ -88,10 +88,29 @@ class GoalEnv(Env, abc.ABC):
               for x in jax.tree.leaves(state.obs)]
         return ~jnp.all(jnp.stack(ok))
 
+    def physics_overflow(self, state: State) -> jax.Array:
+        """Bool scalar: the simulator dropped contacts or constraints for lack of room (MuJoCo
+        Warp; :meth:`physics_fault` counts it too). False for tasks without such limits."""
+        return jnp.bool_(False)
+
     def oracle_solvable(self, state: State) -> jax.Array | None:
         """Whether an optimal controller reaches the final goal within ``episode_length`` steps
         from this (reset) state; ``None`` when the task has no such oracle."""
         return None
+
+
+def where_batch(mask: jax.Array, new: Any, old: Any) -> Any:
+    """Per batch element, ``new`` where ``mask`` else ``old``, leaf by leaf (``mask`` of shape
+    ``(E,)`` against leaves ``(E, ...)``). A leaf that does not start with the batch axes is
+    shared by the whole batch — MuJoCo Warp's contact pool, sized for all worlds of a call —
+    and is taken from ``new``: the simulator rebuilds it at every step."""
+    def pick(n, o):
+        n, o = jnp.asarray(n), jnp.asarray(o)
+        if n.shape[:mask.ndim] != mask.shape:
+            return n
+        m = mask.reshape(mask.shape + (1,) * (n.ndim - mask.ndim))
+        return jnp.where(m, n, o)
+    return jax.tree.map(pick, new, old)
 
 
 # --- registry ---------------------------------------------------------------------------------

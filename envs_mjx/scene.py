@@ -91,11 +91,90 @@ class SceneConfig:
     on a GPU); ``fixed``: the same iterations as a loop of known trip count, the same result
     (:mod:`envs_mjx.fixed_solver`; an experiment for the latency-bound loop, not yet timed on a GPU)"""
     impl: str = "jax"
-    """MJX implementation passed to ``mjx.put_model``: ``jax``, or ``warp`` (MuJoCo Warp,
-    needs warp-lang and a GPU; an experiment for the latency-bound loop, not yet validated)"""
+    """physics implementation: ``jax`` (MJX-JAX, any device), ``warp`` (MuJoCo Warp through
+    MJX: its CUDA kernels on an NVIDIA GPU, warp-lang's CPU kernels elsewhere) or ``auto``
+    (:func:`resolve_impl`: warp on a CUDA device when warp-lang imports, else jax)"""
+    worlds: int = 1
+    """(warp) worlds in the largest batch one physics call steps — every vmapped axis
+    flattened, e.g. members × envs: MuJoCo Warp allocates contacts for the whole batch
+    (``naconmax``), so it must be known when the data is made (:func:`physics_capacity`)"""
 
 
 SOLVER_LOOPS = ("while", "fixed")
+IMPLS = ("jax", "warp", "auto")
+
+
+def warp_available() -> bool:
+    """Whether MuJoCo Warp can run here (warp-lang imports)."""
+    try:
+        import warp  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def resolve_impl(impl: str) -> str:
+    """``auto`` → ``warp`` on a CUDA device when warp-lang imports, else ``jax``; ``jax`` and
+    ``warp`` stay (``warp`` without warp-lang: ValueError). A run records the resolved value,
+    so that its resume, evaluation and videos use the same physics."""
+    if impl not in IMPLS:
+        raise ValueError(f"physics impl must be one of {', '.join(IMPLS)}, got {impl!r}")
+    if impl == "auto":
+        return "warp" if jax.default_backend() == "gpu" and warp_available() else "jax"
+    if impl == "warp" and not warp_available():
+        raise ValueError("physics impl warp needs warp-lang (pip install -e \".[cuda]\")")
+    return impl
+
+
+WARP_CAPACITY_OVERFLOWS = 0b1001_1111_1111
+"""MuJoCo Warp's ``OverflowType`` bits that mean dropped work — constraint rows (NEFC,
+NJMAX_NNZ), candidate pairs and contacts (BROADPHASE, NARROWPHASE, CCD, HFIELD, EPA_HORIZON),
+CONTACT_MATCH, NVMAX, TACTILE — and not ITERATIONS / LS_ITERATIONS (bits 9, 10: the solver
+stopped at its iteration count, as MJX-JAX does by design with 4 / 8)"""
+
+# most contacts MuJoCo (and MuJoCo Warp) makes for one geom pair, by geom types
+_PAIR_CONTACTS = {frozenset({"plane", "box"}): 4, frozenset({"plane", "capsule"}): 2,
+                  frozenset({"plane", "sphere"}): 1, frozenset({"box"}): 8,
+                  frozenset({"box", "capsule"}): 2, frozenset({"box", "sphere"}): 1,
+                  frozenset({"capsule"}): 2, frozenset({"capsule", "sphere"}): 1,
+                  frozenset({"sphere"}): 1}
+
+
+def physics_capacity(m: mujoco.MjModel) -> tuple[int, int]:
+    """(contacts, constraint rows) one world of ``m`` can need at most: every geom pair that
+    may collide (contype/conaffinity, not within one body, not parent–child unless the parent
+    is the world) at the most contacts its types make (:data:`_PAIR_CONTACTS`, 8 for others),
+    each contact ``2 (condim − 1)`` pyramidal rows (1 for condim 1), plus the equality and
+    joint-limit rows. MuJoCo Warp's ``naconmax`` is the first times the worlds of a call, its
+    ``njmax`` the second: an upper bound, so a contact can never be dropped for room."""
+    names = {int(v): k.removeprefix("mjGEOM_").lower()
+             for k, v in mujoco.mjtGeom.__members__.items()}
+    contacts = rows = 0
+    for i in range(m.ngeom):
+        for j in range(i + 1, m.ngeom):
+            bi, bj = m.geom_bodyid[i], m.geom_bodyid[j]
+            if bi == bj:
+                continue
+            if (m.body_weldid[m.body_parentid[bj]] == m.body_weldid[bi] and bi != 0) or \
+                    (m.body_weldid[m.body_parentid[bi]] == m.body_weldid[bj] and bj != 0):
+                continue
+            if not (m.geom_contype[i] & m.geom_conaffinity[j]
+                    or m.geom_contype[j] & m.geom_conaffinity[i]):
+                continue
+            n = _PAIR_CONTACTS.get(frozenset({names[int(m.geom_type[i])],
+                                              names[int(m.geom_type[j])]}), 8)
+            condim = max(m.geom_condim[i], m.geom_condim[j])
+            contacts += n
+            rows += n * (1 if condim == 1 else 2 * (condim - 1))
+    for i, j in zip(m.pair_geom1, m.pair_geom2):      # explicit <pair>s
+        n = _PAIR_CONTACTS.get(frozenset({names[int(m.geom_type[i])],
+                                          names[int(m.geom_type[j])]}), 8)
+        contacts += n
+        rows += n * 2 * (max(m.geom_condim[i], m.geom_condim[j], 2) - 1)
+    eq_rows = {int(mujoco.mjtEq.mjEQ_CONNECT): 3, int(mujoco.mjtEq.mjEQ_WELD): 6}
+    rows += sum(eq_rows.get(int(t), 1) for t in m.eq_type)
+    rows += int(np.sum(m.jnt_limited))
+    return contacts, rows
 
 
 def parse_solver(text: str) -> tuple[int, int]:
@@ -216,7 +295,17 @@ class GripperEnv(GoalEnv):
         self.scene = scene
         xml = scene_xml(self.objects_xml(), scene, self.extra_xml())
         self.mj_model = mujoco.MjModel.from_xml_string(xml)
+        if scene.impl not in ("jax", "warp"):
+            raise ValueError(f"scene impl must be jax or warp (resolve auto first: "
+                             f"scene.resolve_impl), got {scene.impl!r}")
         self.sys = mjx.put_model(self.mj_model, impl=scene.impl)
+        if scene.impl == "warp":   # print only capacity overflows (not the solver's iteration cap)
+            opt = self.sys.opt
+            self.sys = self.sys.replace(opt=opt.replace(
+                _impl=opt._impl.replace(warn_overflow=WARP_CAPACITY_OVERFLOWS)))
+        contacts, rows = physics_capacity(self.mj_model)
+        #: MuJoCo Warp's contact room for a whole call's batch, and constraint rows per world
+        self.naconmax, self.njmax = contacts * max(1, scene.worlds), rows
         m = self.mj_model
         self._gripper_qpos = m.jnt_qposadr[m.joint("gripper").id]
         self._gripper_qvel = m.jnt_dofadr[m.joint("gripper").id]
@@ -259,12 +348,20 @@ class GripperEnv(GoalEnv):
         """A resting ``mjx.Data`` at ``qpos`` (gripper pose included), mocap at the tip.
         ``sys`` replaces ``self.sys`` (e.g. with per-episode geom sizes)."""
         sys = self.sys if sys is None else sys
-        data = mjx.make_data(self.sys)
+        data = self.make_data()
         tip = qpos[self._gripper_qpos:self._gripper_qpos + 3]
         ctrl = jnp.full(self.mj_model.nu, self.scene.finger_max)
         data = data.replace(qpos=qpos, mocap_pos=data.mocap_pos.at[0].set(tip), ctrl=ctrl)
         with fixed_solver.patched(self.scene.solver_loop == "fixed"):
             return mjx.forward(sys, data)
+
+    def make_data(self) -> mjx.Data:
+        """A fresh ``mjx.Data`` of this scene's physics implementation (warp: sized for
+        ``scene.worlds`` worlds by :func:`physics_capacity`)."""
+        if self.scene.impl == "warp":
+            return mjx.make_data(self.mj_model, impl="warp", naconmax=self.naconmax,
+                                 njmax=self.njmax)
+        return mjx.make_data(self.sys)
 
     def initial_qpos(self) -> jax.Array:
         """``qpos0`` of the model (bodies where the MJCF puts them), fingers open."""
@@ -326,11 +423,24 @@ class GripperEnv(GoalEnv):
         qa, _ = self.free_joint(joint)
         return data.qpos[qa:qa + 3]
 
+    def physics_overflow(self, state: State) -> jax.Array:
+        """Bool scalar: MuJoCo Warp ran out of room in this world since its reset (contacts,
+        candidate pairs or constraint rows dropped: its per-world ``overflow`` bitmask, which
+        only grows until the next ``make_data``); always False under MJX-JAX."""
+        return self.data_overflow(state.pipeline_state)
+
+    def data_overflow(self, data: mjx.Data) -> jax.Array:
+        """:meth:`physics_overflow` of one world's ``mjx.Data``."""
+        if self.scene.impl != "warp":
+            return jnp.bool_(False)
+        return (data._impl.overflow & WARP_CAPACITY_OVERFLOWS) != 0
+
     def physics_fault(self, state: State) -> jax.Array:
         """Non-finite physics, or a body absurdly far from the table (> 2 m) or fast (a qvel
-        entry > 200 m/s or rad/s; random actions spin a block at up to ~50 rad/s)."""
+        entry > 200 m/s or rad/s; random actions spin a block at up to ~50 rad/s), or physics
+        that dropped contacts (:meth:`physics_overflow`)."""
         d = state.pipeline_state
         finite = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
         far = jnp.any(jnp.abs(d.xpos - jnp.array([-0.52, 0.0, TABLE_Z])) > 2.0)
         fast = jnp.any(jnp.abs(d.qvel) > 200.0)
-        return ~finite | far | fast
+        return ~finite | far | fast | self.physics_overflow(state)

@@ -34,6 +34,10 @@ def add_physics_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--finger-pad", type=float, default=None, metavar="DX",
                    help="gripper tasks: two capsules per finger at x = ±DX m, a pad wide "
                         "along x (default: one capsule)")
+    p.add_argument("--physics-impl", default="auto", metavar="IMPL",
+                   help="gripper tasks: jax (MJX-JAX), warp (MuJoCo Warp) or auto (the "
+                        "default: warp on an NVIDIA GPU when warp-lang is installed, else jax); "
+                        "the run records the resolved one and resumes with it")
     p.add_argument("--solver-loop", default=None, metavar="LOOP",
                    help="gripper tasks: MJX's data-dependent solver loop (while, the default) or "
                         "the same iterations as a fixed-trip-count loop (fixed: the same "
@@ -46,15 +50,18 @@ def physics_options(args, task: str, prog: str) -> dict | None:
     ``--finger-pad`` / ``--solver-loop``, or None; bad values exit with code 2 before anything is
     compiled."""
     kp, pad, loop = args.finger_kp, args.finger_pad, args.solver_loop
-    if args.substeps is None and args.solver is None and kp is None and pad is None \
-            and loop is None:
-        return None
+    impl = getattr(args, "physics_impl", "auto")
     import envs_mjx
     from envs_mjx import scene
+    if impl not in scene.IMPLS:
+        fail(prog, f"unknown --physics-impl {impl!r}; valid: {', '.join(scene.IMPLS)}")
     if not hasattr(envs_mjx.default_config(task), "scene"):
+        if args.substeps is None and args.solver is None and kp is None and pad is None \
+                and loop is None and impl == "auto":
+            return None
         gripper = [n for n in envs_mjx.names() if hasattr(envs_mjx.default_config(n), "scene")]
-        fail(prog, f"--substeps / --solver / --finger-kp / --finger-pad / --solver-loop apply "
-                   f"to the gripper tasks; valid: {', '.join(gripper)}")
+        fail(prog, f"--substeps / --solver / --finger-kp / --finger-pad / --solver-loop / "
+                   f"--physics-impl apply to the gripper tasks; valid: {', '.join(gripper)}")
     if args.substeps is not None and args.substeps < 1:
         fail(prog, f"--substeps must be >= 1, got {args.substeps}")
     if kp is not None and not kp > 0:
@@ -67,7 +74,11 @@ def physics_options(args, task: str, prog: str) -> dict | None:
         solver = None if args.solver is None else scene.parse_solver(args.solver)
     except ValueError as e:
         fail(prog, str(e))
-    physics = {"substeps": args.substeps, "solver": solver}
+    try:
+        impl = scene.resolve_impl(impl)
+    except ValueError as e:
+        fail(prog, str(e))
+    physics = {"substeps": args.substeps, "solver": solver, "impl": impl}
     if kp is not None:
         physics["finger_kp"] = kp
     if pad is not None:
@@ -101,10 +112,24 @@ def load_a2_checkpoint(run_dir, config: dict, env):
     return agent, io.load_checkpoint(run_dir, template)
 
 
-def make_env(config: dict, **overrides):
-    """The run's task, with its ``physics`` overrides (``--substeps``, ``--solver``,
-    ``--finger-kp``, ``--finger-pad``, ``--solver-loop``) if any; ``overrides``: more task-config
-    fields (e.g. ``episode_length``)."""
+def physics_worlds(config: dict, num_subgoals: int) -> int:
+    """The most worlds one physics call of a run steps: members × the larger of a cycle's
+    episodes and an evaluation's batch, bounded by ``(I + 2) × test_episodes`` (A2 tests
+    ``(I + 1) × n`` episodes at once, UOF / HAC fewer); MuJoCo Warp sizes its contact pool by
+    it (:func:`envs_mjx.scene.physics_capacity`)."""
+    run = config.get("run", {})
+    per_member = max(run.get("episodes", 16), (num_subgoals + 2) * run.get("test_episodes", 30))
+    return len(config.get("members", [None])) * per_member
+
+
+def make_env(config: dict, worlds: int | None = None, **overrides):
+    """The run's task, with its ``physics`` (``--substeps``, ``--solver``, ``--finger-kp``,
+    ``--finger-pad``, ``--solver-loop``, ``--physics-impl``; a config without ``impl`` ran on
+    MJX-JAX); ``worlds``: the largest batch of one physics call (default
+    :func:`physics_worlds`; MuJoCo Warp only); ``overrides``: more task-config fields (e.g.
+    ``episode_length``)."""
+    import dataclasses
+
     import envs_mjx
 
     physics = config.get("physics")
@@ -115,6 +140,11 @@ def make_env(config: dict, **overrides):
                              physics["solver"] and tuple(physics["solver"]),
                              physics.get("finger_kp"), physics.get("finger_pad_dx"),
                              physics.get("solver_loop"))
+    impl = physics.get("impl", "jax")
+    if impl == "warp":
+        if worlds is None:
+            worlds = physics_worlds(config, envs_mjx.make(config["task"]).num_subgoals)
+        cfg = dataclasses.replace(cfg, impl=scene.resolve_impl(impl), worlds=worlds)
     return envs_mjx.make(config["task"], scene=cfg, **overrides)
 
 

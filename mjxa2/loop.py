@@ -15,7 +15,10 @@ prefix stays there, but only the reset state is ever read, as a ``random`` HER g
 normaliser does not see them, ``env_steps`` does not count them, ``train_success`` counts them
 as failures, and the epoch metric ``physics_faults`` sums them over the epoch's cycles.
 Evaluation counts faulted test episodes as failures for every goal and reports their number as
-``eval_physics_faults``. Every cycle (and every evaluation) starts from fresh ``reset``
+``eval_physics_faults``. A step whose physics ran out of room (MuJoCo Warp's contact pool:
+``env.physics_overflow``) is such a fault too, and is also counted on its own, in
+``physics_overflows`` / ``eval_physics_overflows``: contacts were dropped, so the physics of the
+run is wrong wherever they are not zero. Every cycle (and every evaluation) starts from fresh ``reset``
 states, which is the faulted env's reset, and training carries on (no gradient step is taken
 while the buffer holds no row at all).
 """
@@ -29,7 +32,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from envs_mjx.core import GoalEnv
+from envs_mjx.core import GoalEnv, where_batch
 from mjxa2 import a2, explore, replay
 
 
@@ -105,13 +108,10 @@ class Rollout(NamedTuple):
     last_idx: jax.Array       # (E,) subgoal index in force after the last step
     first_state: Any          # env states after reset
     faulted: jax.Array        # (E,) a step hit a physics fault (the episode ended before it)
+    overflowed: jax.Array     # (E,) of which: the simulator ran out of contact room (Warp)
 
 
-def _where_tree(mask, new, old):
-    def pick(n, o):
-        m = mask.reshape(mask.shape + (1,) * (n.ndim - mask.ndim))
-        return jnp.where(m, n, o)
-    return jax.tree.map(pick, new, old)
+_where_tree = where_batch
 
 
 def make_rollout(env: GoalEnv, agent):
@@ -123,6 +123,7 @@ def make_rollout(env: GoalEnv, agent):
     T, I = env.episode_length, env.num_subgoals
     reset, step = jax.vmap(env.reset), jax.vmap(env.step)
     physics_fault = jax.vmap(env.physics_fault)
+    physics_overflow = jax.vmap(env.physics_overflow)
     subgoals = jax.vmap(env.subgoals)
 
     def rollout(agent_state, key, demo, first_idx, eps_fn=None):
@@ -132,7 +133,7 @@ def make_rollout(env: GoalEnv, agent):
         rows = jnp.arange(E)
 
         def body(carry, xs):
-            state, idx, active, faulted, reached, reached_final = carry
+            state, idx, active, faulted, overflowed, reached, reached_final = carry
             t, k = xs
             sg = subgoals(state)
             goal = sg[rows, idx]
@@ -140,6 +141,7 @@ def make_rollout(env: GoalEnv, agent):
             action = agent.act(agent_state, state.obs["observation"], goal, k, explore)
             nxt = step(state, action)
             fault = physics_fault(nxt) & active
+            overflow = physics_overflow(nxt) & active
             ok = active & ~fault  # a valid step: the env was running and the new state is sane
             ag = nxt.obs["achieved_goal"]
             hit = env.goal_achieved(ag, goal) & ok
@@ -148,19 +150,19 @@ def make_rollout(env: GoalEnv, agent):
             new_idx = a2.advance_subgoal(idx, hit, demo, I)
             nxt = _where_tree(ok, nxt, state)
             active_next = ok & ~(nxt.done > 0)
-            return (nxt, new_idx, active_next, faulted | fault, reached | hit,
-                    reached_final | hit_final), out
+            return (nxt, new_idx, active_next, faulted | fault, overflowed | overflow,
+                    reached | hit, reached_final | hit_final), out
 
         no = jnp.zeros(E, bool)
-        init = (state0, first_idx, jnp.ones(E, bool), no, no, no)
-        (last, last_idx, active, faulted, reached, reached_final), out = jax.lax.scan(
+        init = (state0, first_idx, jnp.ones(E, bool), no, no, no, no)
+        (last, last_idx, active, faulted, overflowed, reached, reached_final), out = jax.lax.scan(
             body, init, (jnp.arange(T), jax.random.split(k_act, T)))
         obs, ag, action, goal, idx, act_mask = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), out)
         obs = jnp.concatenate([obs, last.obs["observation"][:, None]], axis=1)
         ag = jnp.concatenate([ag, last.obs["achieved_goal"][:, None]], axis=1)
         length = jnp.sum(act_mask, axis=1).astype(jnp.int32)
         return Rollout(obs, ag, action, goal, idx, length, ~active & ~faulted, reached,
-                       reached_final, last_idx, state0, faulted)
+                       reached_final, last_idx, state0, faulted, overflowed)
 
     return rollout
 
@@ -224,7 +226,8 @@ def make_evaluate(env: GoalEnv, agent, cfg: RunConfig, rollout=None):
         out = {"success": jnp.mean(final), "subgoal_success": sub,
                "direct_subgoal_success": direct, "direct_mean_success": jnp.mean(direct),
                "authors_subgoal_success": authors, "authors_mean_success": jnp.mean(authors),
-               "eval_physics_faults": jnp.sum(ro.faulted).astype(jnp.int32)}
+               "eval_physics_faults": jnp.sum(ro.faulted).astype(jnp.int32),
+               "eval_physics_overflows": jnp.sum(ro.overflowed).astype(jnp.int32)}
         solvable = jax.vmap(env.oracle_solvable)(jax.tree.map(lambda x: x[:n], ro.first_state))
         if solvable is not None:
             out["cap"] = jnp.mean(solvable.astype(jnp.float32))
@@ -297,7 +300,8 @@ def make_train(env: GoalEnv, agent, cfg: RunConfig):
                         env_steps=ts.env_steps + jnp.sum(length))
         metrics = {"loss": jnp.mean(m["loss"]), "q": jnp.mean(m["q"]),
                    "train_success": jnp.mean(ro.reached_final & ~ro.faulted),
-                   "physics_faults": jnp.sum(ro.faulted).astype(jnp.int32)}
+                   "physics_faults": jnp.sum(ro.faulted).astype(jnp.int32),
+                   "physics_overflows": jnp.sum(ro.overflowed).astype(jnp.int32)}
         return ts, metrics
 
     evaluate = make_evaluate(env, agent, cfg, rollout)
@@ -309,7 +313,7 @@ def make_train(env: GoalEnv, agent, cfg: RunConfig):
         success = explore.update_success(ts.success, ev["subgoal_success"], ts.hp.tau_s,
                                          cfg.success_average)
         ts = ts.replace(key=key, success=success, epoch=ts.epoch + 1)
-        metrics = {k: jnp.sum(v) if k == "physics_faults" else jnp.mean(v)
+        metrics = {k: jnp.sum(v) if k.startswith("physics_") else jnp.mean(v)
                    for k, v in m.items()}
         metrics.update(ev)
         metrics.update(S=success, env_steps=ts.env_steps,
