@@ -40,8 +40,11 @@ def card_name() -> str:
 
 
 def commit() -> str:
-    """The commit the benchmark ran on: ``git rev-parse --short HEAD`` (with ``+dirty`` for a
-    changed tree), else ``$MJXA2_COMMIT`` (a copy of the tree without ``.git``), else unknown."""
+    """The commit the benchmark ran on: ``$MJXA2_COMMIT`` when set (a copy of the tree whose
+    ``.git`` may not be its own), else ``git rev-parse --short HEAD`` (with ``+dirty`` for a
+    changed tree), else ``unknown``."""
+    if os.environ.get("MJXA2_COMMIT"):
+        return os.environ["MJXA2_COMMIT"]
     root = Path(__file__).resolve().parents[1]
     try:
         head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, text=True,
@@ -50,7 +53,7 @@ def commit() -> str:
                                cwd=root, text=True, capture_output=True).stdout.strip()
         return head + ("+dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
-        return os.environ.get("MJXA2_COMMIT", "unknown")
+        return "unknown"
 
 
 def with_impl(env_cfg_scene, impl: str, worlds: int):
