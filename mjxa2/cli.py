@@ -45,10 +45,11 @@ def add_physics_options(p: argparse.ArgumentParser) -> None:
 
 
 def physics_options(args, task: str, prog: str) -> dict | None:
-    """The run config's ``physics`` (``{"substeps", "solver"[, "finger_kp"][,
+    """The run config's ``physics`` (``{"substeps", "solver", "impl"[, "finger_kp"][,
     "finger_pad_dx"][, "solver_loop"]}``) from ``--substeps`` / ``--solver`` / ``--finger-kp`` /
-    ``--finger-pad`` / ``--solver-loop``, or None; bad values exit with code 2 before anything is
-    compiled."""
+    ``--finger-pad`` / ``--solver-loop`` / ``--physics-impl`` (resolved:
+    :func:`envs_mjx.scene.resolve_impl`), or None for the default physics on MJX-JAX; bad values
+    exit with code 2 before anything is compiled."""
     kp, pad, loop = args.finger_kp, args.finger_pad, args.solver_loop
     impl = getattr(args, "physics_impl", "auto")
     import envs_mjx
@@ -78,6 +79,9 @@ def physics_options(args, task: str, prog: str) -> dict | None:
         impl = scene.resolve_impl(impl)
     except ValueError as e:
         fail(prog, str(e))
+    if args.substeps is None and args.solver is None and kp is None and pad is None \
+            and loop is None and impl == "jax":
+        return None        # the default physics (a config without ``physics`` runs MJX-JAX)
     physics = {"substeps": args.substeps, "solver": solver, "impl": impl}
     if kp is not None:
         physics["finger_kp"] = kp
@@ -86,6 +90,23 @@ def physics_options(args, task: str, prog: str) -> dict | None:
     if loop is not None:
         physics["solver_loop"] = loop
     return physics
+
+
+def keep_recorded_impl(config: dict, old: dict, requested: str) -> dict:
+    """On ``--resume``: with ``--physics-impl auto`` the run goes on with the physics it
+    recorded (a config without ``physics``, or without its ``impl``, ran on MJX-JAX), whatever
+    this machine would pick; an explicit ``jax`` / ``warp`` is compared like any other option."""
+    if requested != "auto" or "task" not in config:
+        return config
+    recorded = (old.get("physics") or {}).get("impl", "jax")
+    physics = dict(config.get("physics") or {"substeps": None, "solver": None})
+    physics["impl"] = recorded
+    config = dict(config)
+    if recorded == "jax" and not any(v is not None for k, v in physics.items() if k != "impl"):
+        config.pop("physics", None)
+    else:
+        config["physics"] = physics
+    return config
 
 
 def run_config(config: dict):

@@ -147,6 +147,8 @@ def test_faulted_episodes_are_counted_and_dropped():
 def test_fault_free_run_reports_no_fault():
     _, ms = run(FaultyPoint(p_fault=0.0), epochs=1, seeds=(1,))
     assert int(ms[0]["physics_faults"][0]) == 0 and int(ms[0]["eval_physics_faults"][0]) == 0
+    # the overflow counters exist in every epoch's metrics (nonzero only under MuJoCo Warp)
+    assert int(ms[0]["physics_overflows"][0]) == 0 == int(ms[0]["eval_physics_overflows"][0])
     assert int(ms[0]["env_steps"][0]) == CFG.cycles * CFG.episodes * FaultyPoint.episode_length
 
 
