@@ -137,6 +137,12 @@ def validate(args) -> dict:
              f"{', '.join(valid) or 'none registered yet'}")
 
     physics = cli.physics_options(args, args.task, "train.py")
+    # one cycle inserts --episodes episodes of T steps into a ring of --buffer // T episode
+    # slots: fewer slots would write one slot twice in one insert, whose winner is undefined
+    T = envs_mjx.make(args.task).episode_length
+    if int(args.buffer) < args.episodes * T:
+        fail(f"--buffer must hold one cycle's episodes: >= --episodes × episode length = "
+             f"{args.episodes} × {T} = {args.episodes * T} transitions, got {args.buffer:g}")
 
     epochs = args.epochs or (DEFAULT_EPOCHS if args.task == DEFAULT_TASK
                              else THESIS_EPOCHS.get(args.task, 50))
@@ -172,11 +178,15 @@ def resolve_out(args, config: dict) -> Path:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         return Path("runs") / f"{config['task']}-{config['agent']}-{config['variant']}-{stamp}"
     out = Path(args.out)
+    cli.check_out("train.py", out)
     has_run = (out / io.CONFIG).exists()
     if args.resume:
         if not has_run or not io.has_checkpoint(out):
             fail(f"--resume: no run with a checkpoint in {out}")
-        old = io.load_config(out)
+        try:
+            old = io.load_config(out)
+        except io.RunFileError as e:
+            fail(str(e))
         old.get("run", {}).setdefault("presample", True)   # recorded since session 9, always on
         diff = sorted(k for k in set(old) | set(config)
                       if k not in _RESUMABLE and k not in ("env", "agent_config", "versions")
@@ -227,23 +237,29 @@ def main(argv=None) -> int:
                           "n_devices": jax.device_count()}
 
     members = config["members"]
+    init, train_epoch = loop.vmapped(env, agent, run_cfg)
+    start_epoch = 0
+    if args.resume:   # every file checked and the state read before anything is compiled
+        template = cli.a2_template(init, members)
+        start_epoch, nothing = cli.check_resume("train.py", out, config, template,
+                                                config["epochs"])
+        if nothing:
+            print(f"{out} has finished its {start_epoch} epochs: nothing to do (the run is "
+                  "left as it is; give more --epochs to continue)")
+            return 0
     print(f"mjxa2 {config['experiment']}: {config['task']} / {config['agent']} / "
           f"{config['variant']}, {len(members)} member(s) (seeds {config['seeds']}"
           + (f", grid {config['grid']}" if config["grid"] else "")
           + "".join(f" + {block}" for block in config.get("also", [])) + f"), "
           f"{config['epochs']} epochs → {out}")
     print("config:", {k: v for k, v in config.items() if k not in ("members",)})
-
-    init, train_epoch = loop.vmapped(env, agent, run_cfg)
-    keys, hp = sweep.member_inputs(members)
-    state = init(keys, hp)
-    start_epoch = 0
     if args.resume:
-        state = io.load_checkpoint(out, state)
-        start_epoch = int(np.asarray(state.epoch)[0])
+        state = io.load_checkpoint(out, template)
+        assert int(np.asarray(state.epoch)[0]) == start_epoch
         io.truncate_metrics(out, start_epoch)
         print(f"resumed from epoch {start_epoch}")
     else:
+        state = init(*sweep.member_inputs(members))
         out.mkdir(parents=True, exist_ok=True)
     io.save_config(out, config)
     state = sweep.shard(state, len(members))
@@ -251,7 +267,8 @@ def main(argv=None) -> int:
     t0 = time.time()
     bar = tqdm(range(start_epoch, config["epochs"]), initial=start_epoch, total=config["epochs"],
                desc="epochs", disable=args.quiet, dynamic_ncols=True)
-    stop = cli.StopAtEpochEnd(say=tqdm.write, time_limit=time_limit(args), start=started)
+    stop = cli.StopAtEpochEnd(say=tqdm.write, time_limit=time_limit(args), start=started,
+                              meta={"run": io.run_digest(config)})
     with stop:
         for epoch in bar:
             state, m = train_epoch(state)

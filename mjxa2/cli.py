@@ -87,18 +87,63 @@ def run_config(config: dict):
     return loop.RunConfig(**{k: v for k, v in config["run"].items() if k in fields})
 
 
+def a2_template(init, members: list[dict]):
+    """The shapes and dtypes of an A2 run's state (members on the leading axis):
+    ``jax.eval_shape`` of its ``init``, nothing lowered or compiled."""
+    import jax
+
+    from mjxa2 import sweep
+    return jax.eval_shape(lambda: init(*sweep.member_inputs(members)))
+
+
 def load_a2_checkpoint(run_dir, config: dict, env):
     """``(agent, TrainState)`` of an A2 run's checkpoint (members on the leading axis), the
     state's shapes from ``jax.eval_shape`` of its init: nothing is compiled to read it."""
-    import jax
-
-    from mjxa2 import io, loop, sweep
+    from mjxa2 import io, loop
     from mjxa2.agents import make as make_agent
 
     agent = make_agent(config["agent"], env)
     init, _ = loop.vmapped(env, agent, run_config(config))
-    template = jax.eval_shape(init, *sweep.member_inputs(config["members"]))
-    return agent, io.load_checkpoint(run_dir, template)
+    return agent, io.load_checkpoint(run_dir, a2_template(init, config["members"]))
+
+
+def check_out(prog: str, out) -> None:
+    """Exit 2 where ``--out`` names something that is not a directory (or under a file)."""
+    from pathlib import Path
+
+    out = Path(out)
+    for p in (out, *out.parents):
+        if p.exists():
+            if not p.is_dir():
+                fail(prog, f"--out {out}: {p} is a file, not a directory")
+            break
+
+
+def check_resume(prog: str, out, config: dict, template, epochs: int) -> tuple[int, bool]:
+    """Everything ``--resume`` reads, validated before anything is compiled, the files left as
+    they are: ``metrics.jsonl`` (rows 1, 2, … covering the checkpoint's epochs), the
+    checkpoint against the run's state ``template`` (tree paths, dtypes, shapes, length) and
+    against its config (the digest in its header), and ``epochs`` against the epochs done.
+    Returns ``(epochs done, nothing to do)``; exits 2 with one line naming the file and the
+    problem, or where ``epochs`` is fewer than those done."""
+    from mjxa2 import io
+
+    try:
+        meta = io.check_checkpoint(out, template)
+        done = meta.get("epoch")
+        if type(done) is not int or done < 0:
+            raise io.RunFileError(f"{out / io.CHECKPOINT}: its header has no epoch count")
+        if meta.get("run") != io.run_digest(config):
+            raise io.RunFileError(f"{out / io.CHECKPOINT}: another run's checkpoint (its run "
+                                  f"digest {meta.get('run')} is not {io.run_digest(config)}, "
+                                  f"that of {out / io.CONFIG})")
+        io.check_epochs(out, io.load_metrics(out), done)
+    except io.RunFileError as e:
+        fail(prog, str(e))
+    if epochs < done:
+        fail(prog, f"--resume --epochs {epochs}: {out} has finished {done} epochs; give "
+                   f"--epochs {done} or more (the run is left as it is)")
+    return done, epochs == done
 
 
 def make_env(config: dict, **overrides):
@@ -136,10 +181,11 @@ class StopAtEpochEnd:
                              # 2-core CPU machine's (0.57 GB in 2.5 s: seconds, beside 100-s epochs)
 
     def __init__(self, say=print, time_limit: float | None = None, start: float | None = None,
-                 clock=None):
+                 clock=None, meta: dict | None = None):
         import time
 
         self.asked, self._say, self._old = False, say, {}
+        self.meta = meta or {}     # more of each checkpoint's header meta (the run's digest)
         self._clock = clock or time.monotonic
         self.time_limit = time_limit
         self._start = self._mark = self._clock() if start is None else start
@@ -174,7 +220,7 @@ class StopAtEpochEnd:
         if every and (epoch % every == 0 or epoch == epochs or self.asked):
             self._saving = True
             try:
-                io.save_checkpoint(out, state)
+                io.save_checkpoint(out, state, {"epoch": epoch, **self.meta})
             finally:
                 self._saving = False
             self._save_s = self._clock() - now

@@ -170,6 +170,16 @@ def validate(args, experiment: str = "uof") -> dict:
                  "sample / trivial, --final-goal-only, --no-trivial-segments, --sample-by")
     epochs = args.epochs or THESIS_EPOCHS.get(task, 301)
     physics = cli.physics_options(args, task, f"train.py {experiment}")
+    # a cycle's --episodes episodes of T steps go into a ring of --buffer // T episode slots,
+    # and up to E·T high-level rows (HAC: 3·E·T) into a flat ring of --buffer rows: a smaller
+    # ring would write one slot twice in one insert, whose winner is undefined
+    import envs_mjx
+    T = envs_mjx.make(task).episode_length
+    rows, what = ((3, "3 × --episodes × episode length") if experiment == "hac"
+                  else (1, "--episodes × episode length"))
+    if int(args.buffer) < rows * args.episodes * T:
+        fail(f"--buffer must hold one cycle's transitions: >= {what} = "
+             f"{rows * args.episodes * T}, got {args.buffer:g}")
     from mjxa2 import sweep
     base = {"demo": args.demo, "ae": 0.0 if args.no_ae else 1.0}
     if experiment == "uof":
@@ -247,7 +257,7 @@ def template(config: dict, env):
     task, low, high, cfg, vmapped = build(config, env)
     init, _ = vmapped(task, low, high, cfg)
     keys = jax.ShapeDtypeStruct((len(config["members"]), 2), jnp.uint32)
-    return jax.eval_shape(init, keys, member_params(config, 0))
+    return jax.eval_shape(lambda k: init(k, member_params(config, 0)), keys)
 
 
 _PROGRAMS: dict = {}
@@ -279,10 +289,14 @@ def main(argv=None, experiment: str = "uof") -> int:
         out = Path("runs") / f"{experiment}-{config['task']}-{config['mode']}-{time.strftime('%Y%m%d-%H%M%S')}"
     else:
         out = Path(args.out)
+        cli.check_out(f"train.py {experiment}", out)
         if args.resume:
-            if not io.has_checkpoint(out):
+            if not io.has_checkpoint(out) or not (out / io.CONFIG).exists():
                 fail(f"--resume: no run with a checkpoint in {out}")
-            old = io.load_config(out)
+            try:
+                old = io.load_config(out)
+            except io.RunFileError as e:
+                fail(str(e))
             diff = sorted(k for k in set(old) | set(config) if k not in _RESUMABLE
                           and k not in ("env", "versions")
                           and io.to_jsonable(old.get(k)) != io.to_jsonable(config.get(k)))
@@ -299,25 +313,35 @@ def main(argv=None, experiment: str = "uof") -> int:
     env, task, init, train_epoch = program(config)
     config["env"] = dataclasses.asdict(env.config)
     config["versions"] = {"jax": jax.__version__, "device": str(jax.devices()[0].device_kind)}
+    start = 0
+    if args.resume:   # every file checked and the state read before anything is compiled
+        shapes = template(config, env)
+        start, nothing = cli.check_resume(f"train.py {experiment}", out, config, shapes,
+                                          config["epochs"])
+        if nothing:
+            print(f"{out} has finished its {start} epochs: nothing to do (the run is left as "
+                  "it is; give more --epochs to continue)")
+            return 0
     n = len(config["members"])
     print(f"mjxa2 {experiment}: {config['task']} ({task.num_options} subtasks), {config['mode']}, "
           f"{n} member(s), {config['epochs']} epochs → {out}")
     print("config:", {k: v for k, v in config.items() if k != "members"})
 
-    keys = jax.vmap(jax.random.PRNGKey)(np.array([m["seed"] for m in config["members"]]))
-    state = init(keys, member_params(config, 0))
-    start = 0
     if args.resume:
-        state = io.load_checkpoint(out, state)
-        start = int(np.asarray(state.epoch)[0])
+        state = io.load_checkpoint(out, shapes)
+        assert int(np.asarray(state.epoch)[0]) == start
         io.truncate_metrics(out, start)
         print(f"resumed from epoch {start}")
+    else:
+        keys = jax.vmap(jax.random.PRNGKey)(np.array([m["seed"] for m in config["members"]]))
+        state = init(keys, member_params(config, 0))
     io.save_config(out, config)
     pre = config["pretrain_epochs"]
     t0 = time.time()
     bar = tqdm(range(start, config["epochs"]), initial=start, total=config["epochs"],
                desc="epochs", disable=args.quiet, dynamic_ncols=True)
-    stop = cli.StopAtEpochEnd(say=tqdm.write, time_limit=args.time_limit, start=started)
+    stop = cli.StopAtEpochEnd(say=tqdm.write, time_limit=args.time_limit, start=started,
+                              meta={"run": io.run_digest(config)})
     with stop:
         for epoch in bar:
             if pre is not None and epoch >= pre:

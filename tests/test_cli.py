@@ -284,35 +284,30 @@ def test_time_limit_stops_before_an_epoch_that_would_overrun_it(tmp_path):
     assert not stop.end_epoch(tmp_path, state, 1, 2, every=0)
 
 
-def test_checkpoint_file_round_trip_mismatch_and_older_runs(tmp_path):
-    """The checkpoint (one file of .npy records) restores every leaf bit for bit in the
-    template's structure, Python scalars included; a state of another shape or leaf count is
-    refused by name; an older run's flax msgpack checkpoint still loads, and the next save
-    replaces it."""
+def test_checkpoint_file_round_trip_and_mismatch(tmp_path):
+    """The checkpoint (a header of tree paths, then one .npy record per leaf) restores every
+    leaf bit for bit in the template's structure, Python scalars included, with its meta; a
+    state of another shape or leaf set is refused by the leaf's path."""
     import jax
     import jax.numpy as jnp
-    from flax import serialization
     from mjxa2 import io
 
     state = {"w": jnp.arange(6.0).reshape(2, 3), "key": jax.random.PRNGKey(3), "n": 7,
              "done": jnp.array([True, False])}
-    io.save_checkpoint(tmp_path, state)
+    io.save_checkpoint(tmp_path, state, {"epoch": 3})
     back = io.load_checkpoint(tmp_path, state)
     assert back["n"] == 7 and isinstance(back["n"], int)
     for a, b in zip(jax.tree.leaves(back), jax.tree.leaves(state)):
         assert np.asarray(a).dtype == np.asarray(b).dtype and np.array_equal(a, b)
-    with pytest.raises(ValueError, match=r"array \d is float32\[2, 3\]"):
+    assert io.read_checkpoint_meta(tmp_path) == {"epoch": 3}
+    with pytest.raises(io.RunFileError, match=r"leaf \['w'\] is float32\[2, 3\] in the file, "
+                                              r"the run's state has float32\[3, 3\]"):
         io.load_checkpoint(tmp_path, {**state, "w": jnp.zeros((3, 3))})
-    with pytest.raises(ValueError, match="4 arrays, the run's state has 5"):
+    with pytest.raises(io.RunFileError, match="the run's state has \"\\['x'\\]\", the file has not"):
         io.load_checkpoint(tmp_path, {**state, "x": jnp.zeros(1)})
-    with pytest.raises(ValueError, match="more arrays"):
+    with pytest.raises(io.RunFileError, match="the file has \"\\['w'\\]\", the run's state has not"):
         io.load_checkpoint(tmp_path, {k: v for k, v in state.items() if k != "w"})
-    (tmp_path / io.CHECKPOINT).unlink()
-    (tmp_path / io.LEGACY_CHECKPOINT).write_bytes(serialization.to_bytes(jax.device_get(state)))
-    assert io.has_checkpoint(tmp_path)
-    assert np.array_equal(io.load_checkpoint(tmp_path, state)["w"], state["w"])
-    io.save_checkpoint(tmp_path, state)
-    assert sorted(p.name for p in tmp_path.iterdir()) == [io.CHECKPOINT]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [io.CHECKPOINT]   # no .tmp left
 
 
 def test_a_signal_during_a_checkpoint_save_lets_the_save_finish(tmp_path, monkeypatch):
@@ -326,9 +321,9 @@ def test_a_signal_during_a_checkpoint_save_lets_the_save_finish(tmp_path, monkey
     stop._handle(None, None)                      # the first signal: stop at the epoch's end
     real_save = io.save_checkpoint
 
-    def save_hit_by_a_signal(out, state):
+    def save_hit_by_a_signal(out, state, *meta):
         stop._handle(None, None)                  # arrives mid-save: must not raise
-        real_save(out, state)
+        real_save(out, state, *meta)
 
     monkeypatch.setattr(io, "save_checkpoint", save_hit_by_a_signal)
     assert stop.end_epoch(tmp_path, {"w": np.arange(3.0)}, 1, 5, every=5)
@@ -537,7 +532,8 @@ def test_fig4_9_manipulation_script_resumes_in_chunks(tmp_path):
     """The GPU script's back-to-back calls: the second call continues the run to EPOCHS (the
     mechanics are task-independent: GridDoorKey keeps the test cheap); GRID replaces the
     program's own grid (Fig. 4.9's variants by default), ALSO adds points to it."""
-    env = dict(os.environ, PAIRS="grid_door_key_15:dqn", SEEDS="1", GRID="variant=ad eta=0.5,1.0",
+    env = dict(os.environ, PYTHON=sys.executable, PAIRS="grid_door_key_15:dqn", SEEDS="1",
+               GRID="variant=ad eta=0.5,1.0",
                ALSO="variant=adae",
                EXTRA="--cycles 1 --episodes 2 --updates-per-cycle 2 --test-episodes 2 --buffer 2000")
     for epochs in (1, 2):
