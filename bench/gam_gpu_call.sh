@@ -43,7 +43,7 @@ echo "wall $(( $(date +%s) - t0 )) s" | tee "$OUT/wall.txt"
 kill $smi 2>/dev/null
 # the tables of everything finished so far (this call's and earlier calls' on this machine)
 done_runs=()
-for r in "$RUNS"/*/{slm,hm,cm}; do [[ -f $r/policy.msgpack ]] && done_runs+=("$r"); done
+for r in "$RUNS"/*/{slm,hm,cm}; do [[ -f $r/policy.npys ]] && done_runs+=("$r"); done
 if (( ${#done_runs[@]} )); then
   python eval.py "${done_runs[@]}" --gam --figure "$OUT/gam_gpu.png" > "$RUNS/tables.txt" 2>&1
 else
@@ -54,7 +54,7 @@ cp "$RUNS/tables.txt" "$OUT/"
 for f in card.txt smi.csv wall.txt; do
   [[ -f $OUT/$f ]] && { echo "# call ending $(date -u +%FT%TZ)"; cat "$OUT/$f"; } >> "$RUNS/$f" && rm "$OUT/$f"
 done
-tar czf "$OUT/gam.tgz" --exclude='*.msgpack*' --exclude='*.npz' "$RUNS"
+tar czf "$OUT/gam.tgz" --exclude='*.npys*' --exclude='*.msgpack*' --exclude='*.npz' "$RUNS"
 # each recorded data set (≈ 1.2 kB per grasp) as its own file, so a later call can carry it
 for g in "$RUNS"/*/data/grasps.npz; do
   [[ -f $g ]] && { v=$(basename "$(dirname "$(dirname "$g")")"); cp "$g" "$OUT/grasps_${v//+/plus}.npz"; }

@@ -15,10 +15,10 @@ for h in $HOOKS; do
   [[ -f "$d/data/grasps.npz" ]] || python train.py gam --hooks "$h" --stage data --out "$d/data" \
     ${ARGS_DATA:-} >> "$d/data.log" 2>&1 || { echo "$h: data stage failed (see $d/data.log)"; continue; }
   for a in $ACTIONS; do
-    [[ -f "$d/$a/policy.msgpack" ]] || python train.py gam --hooks "$h" --stage policy \
+    [[ -f "$d/$a/policy.npys" ]] || python train.py gam --hooks "$h" --stage policy \
       --data "$d/data" --actions "$a" --out "$d/$a" ${ARGS_POLICY:-} >> "$d/$a.log" 2>&1 \
       || echo "$h/$a: policy stage failed (see $d/$a.log)"
-    if [[ $a == cm && -f "$d/cm/policy.msgpack" && ! -f "$d/cm/gap.msgpack" ]]; then
+    if [[ $a == cm && -f "$d/cm/policy.npys" && ! -f "$d/cm/gap.msgpack" ]]; then
       python train.py gam --hooks "$h" --stage gap --out "$d/cm" ${ARGS_GAP:-} >> "$d/cm.log" 2>&1 &&
       python train.py gam --hooks "$h" --stage filter --out "$d/cm" ${ARGS_GAP:-} >> "$d/cm.log" 2>&1 \
         || echo "$h: gap/filter failed (see $d/cm.log)"

@@ -3,9 +3,10 @@ the GAM pipeline of thesis ch. 6 (Algorithm 3), one stage at a time or all four 
 
 * ``data``: record the grasp data set (:func:`mjxa2.gam_data.record`) → ``grasps.npz``;
 * ``policy``: the manipulation DQN (:mod:`mjxa2.gam`; ``--actions cm|hm|slm``, SLM has nothing
-  to train) on the recorded grasps, ``--seeds`` seeds in one program → ``policy.msgpack``,
+  to train) on the recorded grasps, ``--seeds`` seeds in one program → ``policy.npys``,
   ``policy_metrics.jsonl``; a run stopped mid-way resumes from its last finished epoch
-  (``policy_partial.msgpack``, kept until the policy is saved) when run again with the same options;
+  (``policy_partial.npys``, kept until the policy is saved) when run again with the same options
+  (both :func:`mjxa2.io.save_checkpoint` files: tree paths checked on restore);
 * ``gap``: every recorded grasp labelled by the greedy policy of the first seed
   (:meth:`envs_mjx.hook_manip.HookManip.label_grasps`) → ``labels.npz`` (the policy stage's
   evaluation saves them; a policy trained before that is run again here); GAP
@@ -48,9 +49,10 @@ HOOKS = ("2C", "3C", "4C", "3C+", "3S")         # envs_mjx.hooks.TASKS (tested t
 STAGES = ("data", "policy", "gap", "filter")
 EXTRA_STAGES = ("evaluate",)                    # not part of "all"
 ACTIONS = ("cm", "hm", "slm")
-GRASPS, POLICY, LABELS, GAP, METRICS = ("grasps.npz", "policy.msgpack", "labels.npz",
+GRASPS, POLICY, LABELS, GAP, METRICS = ("grasps.npz", "policy.npys", "labels.npz",
                                         "gap.msgpack", "metrics.json")
-PARTIAL = "policy_partial.msgpack"      # the policy stage's last finished epoch (resume)
+PARTIAL = "policy_partial.npys"         # the policy stage's last finished epoch (resume)
+POLICY_METRICS = "policy_metrics.jsonl"
 NEEDS = {"data": (), "policy": (GRASPS,), "gap": (GRASPS, POLICY),
          "filter": (GRASPS, POLICY, LABELS, GAP), "evaluate": (GRASPS, POLICY)}
 
@@ -163,6 +165,7 @@ def validate(args) -> dict:
             fail(f"{name} must be positive layer sizes like 64,64, got {text!r}")
         hidden[name] = h
     out = Path(args.out)
+    cli.check_out("train.py gam", out)
     stages = STAGES if args.stage == "all" else (args.stage,)
     if args.data is not None:
         data = Path(args.data)
@@ -173,8 +176,7 @@ def validate(args) -> dict:
         if (out / GRASPS).exists() and (out / GRASPS).resolve() != (data / GRASPS).resolve():
             fail(f"{out / GRASPS} already exists and is not {data / GRASPS}")
         stages = tuple(s for s in stages if s != "data")
-        src = json.loads((data / "config.json").read_text()) if (data / "config.json").exists() \
-            else {}
+        src = _json(data / "config.json")
         if src.get("hooks", args.hooks) != args.hooks:
             fail(f"--data {data} holds a {src['hooks']} data set, not {args.hooks}")
     if stages[0] == "data" and (out / GRASPS).exists():
@@ -183,8 +185,9 @@ def validate(args) -> dict:
         if not (out / f).exists() and not (f == GRASPS and args.data is not None):
             fail(f"--stage {stages[0]} needs {out / f}; run the earlier stages first")
     if stages[0] != "data":
-        old = json.loads((out / "config.json").read_text()) if (out / "config.json").exists() \
-            else {}
+        old = _json(out / "config.json")
+        _json(out / METRICS)
+        _rows(out)
         if old.get("hooks", args.hooks) != args.hooks:
             fail(f"{out} holds a {old['hooks']} run, not {args.hooks}")
     return {"hooks": args.hooks, "stages": list(stages), "actions": args.actions,
@@ -211,11 +214,34 @@ def validate(args) -> dict:
 
 
 # --- run-directory helpers -----------------------------------------------------------------------
+def _json(path: Path) -> dict:
+    """The JSON object in ``path`` ({} where there is none); exit 2 naming a damaged file."""
+    from mjxa2 import io
+    if not path.exists():
+        return {}
+    try:
+        value = io.read_json(path)
+        if not isinstance(value, dict):
+            raise io.RunFileError(f"{path}: not a JSON object")
+    except io.RunFileError as e:
+        fail(str(e))
+    return value
+
+
+def _rows(out: Path) -> list[dict]:
+    """The policy stage's metrics rows; exit 2 naming a damaged line."""
+    from mjxa2 import io
+    try:
+        return io.load_metrics(out, POLICY_METRICS)
+    except io.RunFileError as e:
+        fail(str(e))
+
+
 def _update_json(path: Path, section: str, value) -> None:
     from mjxa2 import io
-    old = json.loads(path.read_text()) if path.exists() else {}
+    old = _json(path)
     old[section] = _finite(io.to_jsonable(value))
-    path.write_text(json.dumps(old, indent=2) + "\n")
+    io.write_text(path, json.dumps(old, indent=2) + "\n")
 
 
 def _finite(x):
@@ -229,7 +255,7 @@ def _finite(x):
 
 def _save_config(out: Path, config: dict, stage: str) -> None:
     path = out / "config.json"
-    old = json.loads(path.read_text()) if path.exists() else {}
+    old = _json(path)
     old["hooks"] = config["hooks"]
     if config.get("data"):
         old["data"] = config["data"]
@@ -239,7 +265,7 @@ def _save_config(out: Path, config: dict, stage: str) -> None:
     elif stage in STAGES:                       # evaluate uses the saved policy settings
         old[stage] = config[stage]
     from mjxa2 import io
-    path.write_text(json.dumps(io.to_jsonable(old), indent=2) + "\n")
+    io.write_text(path, json.dumps(io.to_jsonable(old), indent=2) + "\n")
 
 
 def _task(out: Path, actions: str):
@@ -310,9 +336,8 @@ def stage_data(out: Path, config: dict, log) -> dict:
 def stage_policy(out: Path, config: dict, log) -> dict:
     import jax
     import numpy as np
-    from flax import serialization
 
-    from mjxa2 import gam, gam_data
+    from mjxa2 import gam, gam_data, io
     pcfg = config["policy"]
     scene, manip, arrays, _ = _task(out, pcfg["actions"])
     t0 = time.time()
@@ -320,10 +345,14 @@ def stage_policy(out: Path, config: dict, log) -> dict:
         result = {"actions": "slm", "trained": False,
                   "recorded": _evaluate(config, manip, arrays, None, None, log, out)}
         _update_json(out / METRICS, "policy", result)
-        (out / POLICY).write_bytes(b"")                     # last: the stage's "done" mark
+        io.save_checkpoint(out, {}, {"actions": "slm"}, POLICY)   # last: the "done" mark
         return result
     if len(arrays["hook"]) == 0:
         fail(f"{out / GRASPS} holds no grasp to train on")
+    if pcfg["buffer"] < pcfg["envs"] * manip.episode_steps:   # one iteration's transitions
+        fail(f"--buffer must hold one iteration's transitions: >= --envs × episode steps = "
+             f"{pcfg['envs']} × {manip.episode_steps} = {pcfg['envs'] * manip.episode_steps}, "
+             f"got {pcfg['buffer']}")
     grasps = gam_data.restart_grasps(arrays)
     agent = _agent(manip, pcfg)
     tcfg = gam.GamTrainConfig(num_envs=pcfg["envs"], iterations=pcfg["iterations"])
@@ -331,30 +360,32 @@ def stage_policy(out: Path, config: dict, log) -> dict:
     per_epoch = pcfg["envs"] * manip.episode_steps * pcfg["iterations"]
     n_epochs = max(1, -(-pcfg["steps"] // per_epoch))
     keys = jax.random.split(jax.random.PRNGKey(config["seed"] + 1), pcfg["seeds"])
-    ts = jax.jit(jax.vmap(init))(keys)
-    path = out / "policy_metrics.jsonl"
+    shapes = jax.eval_shape(jax.vmap(init), keys)     # the partial state checked, not compiled
+    path = out / POLICY_METRICS
     options = {"policy": pcfg, "seed": config["seed"]}
-    done, ts, wall0 = load_partial(out, options, ts)
+    try:
+        done, ts, wall0 = load_partial(out, options, shapes)
+    except io.RunFileError as e:
+        fail(str(e))
     if done:
         log(f"policy: resumed after epoch {done}/{n_epochs} ({out / PARTIAL})")
     else:
+        ts = jax.jit(jax.vmap(init))(keys)
         path.unlink(missing_ok=True)
     t0 -= wall0
     ts = jax.device_put(ts, jax.devices()[0])
     run = jax.jit(jax.vmap(epoch, in_axes=(0, None)))     # long-running: always optimised
-    from mjxa2 import io
     for e in range(done, n_epochs):
         ts, m = run(ts, grasps)
         m = {k: np.asarray(v).mean(axis=-1) for k, v in jax.device_get(m).items()}
         row = {"epoch": e + 1, "env_steps": np.asarray(ts.env_steps),
                "wall_s": round(time.time() - t0, 2), **m}
-        with open(path, "a") as f:
-            f.write(json.dumps(io.to_jsonable(row)) + "\n")
+        io.append_metrics(out, row, POLICY_METRICS)
         log(f"policy epoch {e + 1}/{n_epochs}: env steps {int(np.mean(ts.env_steps))}, "
             f"separated {np.mean(m['separated']):.3f}, dropped {np.mean(m['dropped']):.3f}, "
             f"return {np.mean(m['return']):.2f}")
         save_partial(out, options, e + 1, ts, time.time() - t0)
-    last = json.loads(path.read_text().splitlines()[-1])   # the final epoch's metrics
+    last = io.load_metrics(out, POLICY_METRICS)[-1]       # the final epoch's metrics
     m = {k: np.asarray(v) for k, v in last.items() if k not in ("epoch", "env_steps", "wall_s")}
     result = {"actions": pcfg["actions"], "trained": True, "epochs": n_epochs,
               "env_steps": np.asarray(ts.env_steps), "updates": np.asarray(ts.agent.updates),
@@ -362,43 +393,39 @@ def stage_policy(out: Path, config: dict, log) -> dict:
               "recorded": _evaluate(config, manip, arrays, agent, ts.agent, log, out)}
     result["wall_s"] = round(time.time() - t0, 2)
     _update_json(out / METRICS, "policy", result)
-    (out / POLICY).write_bytes(serialization.to_bytes(jax.device_get(ts.agent)))  # "done" mark
+    io.save_checkpoint(out, ts.agent, {"actions": pcfg["actions"]}, POLICY)   # "done" mark
     (out / PARTIAL).unlink(missing_ok=True)
     return result
 
 
 def save_partial(out: Path, options: dict, epochs: int, ts, wall_s: float) -> None:
     """The policy stage's whole training state (networks, optimiser, buffer, RNG) after
-    ``epochs`` epochs, with the options it was trained under (policy options, seed); written
-    atomically, so a run killed at any moment (a GPU call's limit) resumes from its last epoch."""
-    import jax
-    from flax import serialization
-    head = json.dumps({"epochs": epochs, "wall_s": round(wall_s, 2), "options": options}).encode()
-    tmp = out / (PARTIAL + ".tmp")
-    tmp.write_bytes(len(head).to_bytes(8, "little") + head
-                    + serialization.to_bytes(jax.device_get(ts)))
-    tmp.replace(out / PARTIAL)
+    ``epochs`` epochs, with the options it was trained under (policy options, seed) in its
+    header: :func:`mjxa2.io.save_checkpoint`, atomic, so a run killed at any moment (a GPU
+    call's limit) resumes from its last epoch."""
+    from mjxa2 import io
+    io.save_checkpoint(out, ts, {"epochs": epochs, "wall_s": round(wall_s, 2),
+                                 "options": options}, PARTIAL)
 
 
 def load_partial(out: Path, options: dict, template):
     """``(epochs done, state, wall s)`` from :func:`save_partial`'s file when it was written
     under the same ``options``; else ``(0, template, 0.0)`` (a fresh start). The metrics
-    file keeps the rows of the epochs done."""
-    from flax import serialization
-    f = out / PARTIAL
-    if not f.exists():
+    file keeps the rows of the epochs done. A damaged file, or one whose tree paths, shapes
+    or dtypes differ from ``template``'s, raises :class:`mjxa2.io.RunFileError`."""
+    from mjxa2 import io
+    if not (out / PARTIAL).exists():
         return 0, template, 0.0
-    raw = f.read_bytes()
-    n = int.from_bytes(raw[:8], "little")
-    head = json.loads(raw[8:8 + n])
-    if head["options"] != json.loads(json.dumps(options)):
+    meta = io.check_checkpoint(out, template, PARTIAL)
+    if meta.get("options") != json.loads(json.dumps(io.to_jsonable(options))):
         return 0, template, 0.0
-    state = serialization.from_bytes(template, raw[8 + n:])
-    rows = out / "policy_metrics.jsonl"
-    lines = rows.read_text().splitlines() if rows.exists() else []
-    rows.write_text("".join(line + "\n" for line in lines
-                            if json.loads(line)["epoch"] <= head["epochs"]))
-    return head["epochs"], state, head["wall_s"]
+    done = meta.get("epochs")
+    if type(done) is not int or done < 1:
+        raise io.RunFileError(f"{out / PARTIAL}: its header has no epoch count")
+    io.check_epochs(out, io.load_metrics(out, POLICY_METRICS), done, POLICY_METRICS)
+    state = io.load_checkpoint(out, template, PARTIAL)
+    io.truncate_metrics(out, done, POLICY_METRICS)
+    return done, state, meta.get("wall_s", 0.0)
 
 
 def _evaluate(config: dict, manip, arrays: dict, agent, states, log, out: Path | None) -> dict:
@@ -410,7 +437,7 @@ def _evaluate(config: dict, manip, arrays: dict, agent, states, log, out: Path |
     import jax.numpy as jnp
     import numpy as np
 
-    from mjxa2 import gam, gam_data
+    from mjxa2 import gam, gam_data, io
     t = time.time()
     task = gam_data.FromRestart(manip)
     grasps = gam_data.restart_grasps(arrays)
@@ -427,7 +454,7 @@ def _evaluate(config: dict, manip, arrays: dict, agent, states, log, out: Path |
     res["grasps"] = int(len(arrays["hook"]))
     if out is not None:                     # the first seed's outcomes are GAP's labels
         first = {k: np.asarray(v) for k, v in labels[0]._asdict().items()}
-        np.savez_compressed(out / LABELS, **first)
+        io.atomic_write(out / LABELS, lambda f: np.savez_compressed(f, **first))
         res["labels"] = LABELS
     res["wall_s"] = round(time.time() - t, 2)
     log(f"greedy {manip.cfg.action_set} on {res['grasps']} recorded grasps: separated "
@@ -439,24 +466,28 @@ def _evaluate(config: dict, manip, arrays: dict, agent, states, log, out: Path |
 def _saved_policy(out: Path, manip, pcfg: dict):
     """``(agent, states)``: the policy stage's agent and its seeds' saved states."""
     import jax
-    from flax import serialization
+
+    from mjxa2 import io
     agent = _agent(manip, pcfg)
-    template = jax.eval_shape(jax.vmap(agent.init),
-                              jax.random.split(jax.random.PRNGKey(0), pcfg["seeds"]))
-    return agent, serialization.from_bytes(template, (out / POLICY).read_bytes())
+    template = jax.eval_shape(lambda: jax.vmap(agent.init)(
+        jax.random.split(jax.random.PRNGKey(0), pcfg["seeds"])))
+    try:
+        return agent, io.load_checkpoint(out, template, POLICY)
+    except io.RunFileError as e:
+        fail(str(e))
 
 
 def stage_evaluate(out: Path, config: dict, log) -> dict:
     """The trained policy's seeds (or SLM) evaluated again on the recorded grasps (Fig. 6.6):
     for a policy trained before the policy stage recorded it."""
-    old = json.loads((out / "config.json").read_text())
+    old = _json(out / "config.json")
     pcfg = old.get("policy", config["policy"])
     _, manip, arrays, _ = _task(out, pcfg["actions"])
     agent = states = None
     if manip.num_actions:
         agent, states = _saved_policy(out, manip, pcfg)
     rec = _evaluate(config, manip, arrays, agent, states, log, out)
-    metrics = json.loads((out / METRICS).read_text()) if (out / METRICS).exists() else {}
+    metrics = _json(out / METRICS)
     _update_json(out / METRICS, "policy", {**metrics.get("policy", {}), "recorded": rec})
     return rec
 
@@ -480,15 +511,15 @@ def stage_gap(out: Path, config: dict, log) -> dict:
     import numpy as np
     from flax import serialization
 
-    from mjxa2 import gam_data, gap
-    old = json.loads((out / "config.json").read_text())
+    from mjxa2 import gam_data, gap, io
+    old = _json(out / "config.json")
     pcfg = old.get("policy", config["policy"])
     gcfg = config["gap"]
     scene, manip, arrays, _ = _task(out, pcfg["actions"])
     if len(arrays["hook"]) == 0:
         fail(f"{out / GRASPS} holds no grasp to label")
     t0 = time.time()
-    metrics = json.loads((out / METRICS).read_text()) if (out / METRICS).exists() else {}
+    metrics = _json(out / METRICS)
     saved = (metrics.get("policy", {}).get("recorded", {}).get("labels") == LABELS
              and (out / LABELS).exists())
     if saved:                               # the policy stage's evaluation, first seed
@@ -502,7 +533,7 @@ def stage_gap(out: Path, config: dict, log) -> dict:
         lab = _jit(config, lambda g: task.label_grasps(policy, g, min(gcfg["label_batch"],
                                                                   len(arrays["hook"]))))(grasps)
         lab = {k: np.asarray(v) for k, v in lab._asdict().items()}
-        np.savez_compressed(out / LABELS, **lab)
+        io.atomic_write(out / LABELS, lambda f: np.savez_compressed(f, **lab))
     t_label = time.time() - t0
     log(f"{'labels of the policy stage' if saved else 'labelled'}: {len(lab['separated'])} "
         f"grasps in {t_label:.1f} s: separated "
@@ -516,7 +547,8 @@ def stage_gap(out: Path, config: dict, log) -> dict:
                         steps=gcfg["steps"])
     params, losses = gap.train(jax.random.PRNGKey(config["seed"] + 2), jnp.asarray(x[train]),
                                labels, net)
-    (out / GAP).write_bytes(serialization.msgpack_serialize(jax.device_get(params)))
+    io.atomic_write(out / GAP, lambda f: f.write(
+        serialization.msgpack_serialize(jax.device_get(params))))
     pred = jax.device_get(gap.predict(params, x[test], net))
     result = {"grasps": int(len(x)), "train": int(train.sum()), "test": int(test.sum()),
               "label_rate": {k: float(v.mean()) for k, v in lab.items()},
@@ -542,7 +574,7 @@ def stage_filter(out: Path, config: dict, log) -> dict:
     from flax import serialization
 
     from mjxa2 import gam_data, gap, magf
-    old = json.loads((out / "config.json").read_text())
+    old = _json(out / "config.json")
     gcfg = old.get("gap", config["gap"])
     pcfg = old.get("policy", config["policy"])
     fcfg = config["filter"]
