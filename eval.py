@@ -155,6 +155,36 @@ def fail(message: str):
     cli.fail("eval.py", message)
 
 
+def check_run(run: Path, gam: bool = False) -> None:
+    """Read every text file of ``run`` that the command uses, before anything is compiled:
+    ``config.json`` and ``metrics.jsonl`` (a GAM run: ``metrics.json`` and
+    ``policy_metrics.jsonl``); exit 2 with one line naming the damaged file."""
+    from mjxa2 import io
+
+    try:
+        io.load_config(run)
+        if gam:
+            if (run / "metrics.json").exists() and not isinstance(
+                    io.read_json(run / "metrics.json"), dict):
+                raise io.RunFileError(f"{run / 'metrics.json'}: not a JSON object")
+            io.load_metrics(run, "policy_metrics.jsonl")
+        else:
+            io.load_metrics(run)
+    except io.RunFileError as e:
+        fail(str(e))
+
+
+def check_checkpoint(run: Path, template) -> None:
+    """Exit 2 with one line where ``run``'s checkpoint does not fit ``template`` or is damaged
+    (:func:`mjxa2.io.check_checkpoint`: its headers only, nothing compiled)."""
+    from mjxa2 import io
+
+    try:
+        io.check_checkpoint(run, template)
+    except io.RunFileError as e:
+        fail(str(e))
+
+
 def _saved_config(default, saved):
     """The task config a run was trained with: ``default`` (a dataclass) with the fields of
     ``saved`` (its ``dataclasses.asdict`` in config.json) put back, nested dataclasses too."""
@@ -225,6 +255,7 @@ def test_on(args) -> int:
         if not io.has_checkpoint(run):
             fail(f"--test-on: {run} has no checkpoint ({io.CHECKPOINT}) to load the policies from")
         env = run_env(cfg)
+        check_checkpoint(run, cli_uof.template(cfg, env))
         if not _same_shapes(env, test_env):
             valid = [t.removeprefix("uof_").removeprefix("task") for t in cli_uof.TASKS
                      if _same_shapes(env, envs_mjx.make(t))]
@@ -308,7 +339,10 @@ def video(args) -> int:
     import jax
     import numpy as np
 
-    agent, state = cli.load_a2_checkpoint(run, cfg, env)
+    try:
+        agent, state = cli.load_a2_checkpoint(run, cfg, env)
+    except io.RunFileError as e:
+        fail(str(e))
     agent_state = jax.tree.map(lambda x: x[0], state.agent)
     member = cfg["members"][0]
     epoch = int(np.asarray(state.epoch)[0])
@@ -448,6 +482,7 @@ def main(argv=None) -> int:
             continue
         if not (Path(r) / io.CONFIG).exists():
             p.error(f"{r} is not a run directory (no {io.CONFIG})")
+        check_run(Path(r), args.gam)
     if args.gam:
         return gam(args)
     if args.video:
