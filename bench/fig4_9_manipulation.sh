@@ -10,6 +10,8 @@
 #   EPOCHS=8 bash bench/fig4_9_manipulation.sh runs/fig4_9    # next call, same machine
 # Then: python eval.py runs/fig4_9/* --panels --figure fig4_9.png [--select eta=0.75 --select tau_s=0.3]
 set -euo pipefail
+# PYTHON: the interpreter (default python3 from PATH; the tests pass their own)
+PYTHON=${PYTHON:-python3}
 OUT_DIR=${1:-runs/fig4_9}
 EPOCHS=${EPOCHS:-100}
 SEEDS=${SEEDS:-5}
@@ -36,7 +38,7 @@ declare -A THESIS=([chest_push]=30 [chest_pick_and_place]=50 [block_stack]=100
                   [grid_door_key_15]=30 [grid_door_key_25]=50 [grid_door_key_35]=70)
 mkdir -p "$OUT_DIR"
 n=$(wc -w <<< "$PAIRS")
-export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-$(python -c "print(round(0.9 / $n, 3))")}
+export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-$("$PYTHON" -c "print(round(0.9 / $n, 3))")}
 for pair in $PAIRS; do
   task=${pair%%:*}; agent=${pair##*:}
   epochs=$(( EPOCHS < THESIS[$task] ? EPOCHS : THESIS[$task] ))
@@ -44,7 +46,7 @@ for pair in $PAIRS; do
   resume=()
   if [[ -f "$run/checkpoint.npys" || -f "$run/checkpoint.msgpack" ]]; then resume=(--resume)
   elif [[ -d "$run" ]]; then rm -rf "$run"; fi   # killed before its first checkpoint: start over
-  ${TIMEOUT:+timeout -k 30 --signal=INT $((TIMEOUT + KILL_AFTER))} python train.py a2 --task "$task" \
+  ${TIMEOUT:+timeout -k 30 --signal=INT $((TIMEOUT + KILL_AFTER))} "$PYTHON" train.py a2 --task "$task" \
     --agent "$agent" "${grid[@]}" --seeds "$SEEDS" --epochs "$epochs" \
     --checkpoint-every "$CKPT" --quiet --out "$run" ${TIMEOUT:+--time-limit $TIMEOUT} \
     "${also[@]}" "${resume[@]}" $EXTRA >> "$OUT_DIR/$task-$agent.log" 2>&1 &
