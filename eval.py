@@ -299,10 +299,10 @@ def test_on(args) -> int:
         sr = np.array(m["success"])
         print(f"{'mean ± std':<32}{sr.mean():9.3f} ± {sr.std():.3f}")
         out = run / f"test_on_{target}.json"
-        out.write_text(json.dumps({"trained_on": cfg["task"], "test_on": target, "epoch": epoch,
-                                   "test_episodes": n, "test_seed": args.test_seed,
-                                   "members": members, "own_task_success": own, **m},
-                                  indent=1) + "\n")
+        io.write_text(out, json.dumps({"trained_on": cfg["task"], "test_on": target,
+                                       "epoch": epoch, "test_episodes": n,
+                                       "test_seed": args.test_seed, "members": members,
+                                       "own_task_success": own, **m}, indent=1) + "\n")
         print(f"wrote {out}")
     return 0
 
