@@ -255,7 +255,7 @@ def main(argv=None) -> int:
     print("config:", {k: v for k, v in config.items() if k not in ("members",)})
     if args.resume:
         state = io.load_checkpoint(out, template)
-        assert int(np.asarray(state.epoch)[0]) == start_epoch
+        cli.check_state_epoch("train.py", out, state, start_epoch)
         io.truncate_metrics(out, start_epoch)
         print(f"resumed from epoch {start_epoch}")
     else:

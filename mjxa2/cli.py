@@ -146,6 +146,17 @@ def check_resume(prog: str, out, config: dict, template, epochs: int) -> tuple[i
     return done, epochs == done
 
 
+def check_state_epoch(prog: str, out, state, done: int) -> None:
+    """Exit 2 where a restored state's epoch counter is not its checkpoint header's."""
+    import numpy as np
+
+    from mjxa2 import io
+
+    epoch = int(np.asarray(state.epoch).reshape(-1)[0])
+    if epoch != done:
+        fail(prog, f"{out / io.CHECKPOINT}: its state is at epoch {epoch}, its header says {done}")
+
+
 def make_env(config: dict, **overrides):
     """The run's task, with its ``physics`` overrides (``--substeps``, ``--solver``,
     ``--finger-kp``, ``--finger-pad``, ``--solver-loop``) if any; ``overrides``: more task-config

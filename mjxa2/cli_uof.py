@@ -329,7 +329,7 @@ def main(argv=None, experiment: str = "uof") -> int:
 
     if args.resume:
         state = io.load_checkpoint(out, shapes)
-        assert int(np.asarray(state.epoch)[0]) == start
+        cli.check_state_epoch(f"train.py {experiment}", out, state, start)
         io.truncate_metrics(out, start)
         print(f"resumed from epoch {start}")
     else:

@@ -12,6 +12,9 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(ROOT / ".jax_cache"))
 # 13 min 52 s with XLA's default and 10 min 7 s with this on the same 2-core machine (session 14).
 # Subprocesses (the CLI and bench tests) inherit it. Set XLA_FLAGS yourself to override.
 os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
+# the scripts the tests run (bench/*.sh) call $PYTHON: this interpreter, with its packages,
+# whether or not its virtualenv is activated
+os.environ.setdefault("PYTHON", sys.executable)
 sys.path.insert(0, str(ROOT))
 
 import jax  # noqa: E402
