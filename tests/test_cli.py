@@ -531,21 +531,32 @@ def test_eval_draws_one_panel_per_run(tmp_path, capsys):
 def test_fig4_9_manipulation_script_resumes_in_chunks(tmp_path):
     """The GPU script's back-to-back calls: the second call continues the run to EPOCHS (the
     mechanics are task-independent: GridDoorKey keeps the test cheap); GRID replaces the
-    program's own grid (Fig. 4.9's variants by default), ALSO adds points to it."""
-    env = dict(os.environ, PYTHON=sys.executable, PAIRS="grid_door_key_15:dqn", SEEDS="1",
+    program's own grid (Fig. 4.9's variants by default), ALSO adds points to it. The script
+    runs $PYTHON (the test's interpreter), not whatever python is first on PATH (here one that
+    fails, as a virtualenv's packages are missing from the system's python)."""
+    fake = tmp_path / "bin"
+    fake.mkdir()
+    for name in ("python", "python3"):
+        (fake / name).write_text("#!/bin/sh\necho not this python >&2\nexit 1\n")
+        (fake / name).chmod(0o755)
+    env = dict(os.environ, PATH=f"{fake}:{os.environ['PATH']}", PYTHON=sys.executable,
+               PAIRS="grid_door_key_15:dqn", SEEDS="1",
                GRID="variant=ad eta=0.5,1.0",
                ALSO="variant=adae",
                EXTRA="--cycles 1 --episodes 2 --updates-per-cycle 2 --test-episodes 2 --buffer 2000")
+    runs = tmp_path / "runs"
+    log = runs / "grid_door_key_15-dqn.log"
     for epochs in (1, 2):
-        r = subprocess.run(["bash", str(ROOT / "bench" / "fig4_9_manipulation.sh"), str(tmp_path)],
+        r = subprocess.run(["bash", str(ROOT / "bench" / "fig4_9_manipulation.sh"), str(runs)],
                            env=dict(env, EPOCHS=str(epochs)), cwd=ROOT, capture_output=True,
                            text=True, timeout=900)
-        assert r.returncode == 0, (tmp_path / "grid_door_key_15-dqn.log").read_text()[-2000:]
-    rows = [json.loads(l) for l in (tmp_path / "grid_door_key_15-dqn" / "metrics.jsonl").open()]
+        assert r.returncode == 0, r.stderr[-1000:] + (log.read_text()[-2000:] if log.exists()
+                                                      else "")
+    rows = [json.loads(l) for l in (runs / "grid_door_key_15-dqn" / "metrics.jsonl").open()]
     assert [r["epoch"] for r in rows] == [1, 2] and len(rows[0]["success"]) == 3  # 2 + ALSO
-    members = json.loads((tmp_path / "grid_door_key_15-dqn" / "config.json").read_text())["members"]
+    members = json.loads((runs / "grid_door_key_15-dqn" / "config.json").read_text())["members"]
     assert [(m["variant"], m["eta"]) for m in members] == [("ad", 0.5), ("ad", 1.0), ("adae", 0.75)]
-    assert "resumed from epoch 1" in (tmp_path / "grid_door_key_15-dqn.log").read_text()
+    assert "resumed from epoch 1" in log.read_text()
 
 
 def test_eval_draws_the_subgoal_curves(tmp_path, monkeypatch):
