@@ -107,7 +107,8 @@ def read_json(path: Path) -> Any:
     try:
         return json.loads(text)
     except json.JSONDecodeError as e:
-        what = "empty" if not text.strip() else f"not valid JSON ({e.msg} at line {e.lineno} column {e.colno})"
+        what = ("empty" if not text.strip()
+                else f"not valid JSON ({e.msg}: line {e.lineno} column {e.colno})")
         raise RunFileError(f"{path}: {what}") from None
 
 
