@@ -187,6 +187,7 @@ def resolve_out(args, config: dict) -> Path:
             old = io.load_config(out)
         except io.RunFileError as e:
             fail(str(e))
+        cli.keep_recorded_impl(config, old, getattr(args, "physics_impl", "auto"))
         old.get("run", {}).setdefault("presample", True)   # recorded since session 9, always on
         diff = sorted(k for k in set(old) | set(config)
                       if k not in _RESUMABLE and k not in ("env", "agent_config", "versions")

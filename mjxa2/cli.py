@@ -93,15 +93,15 @@ def physics_options(args, task: str, prog: str) -> dict | None:
 
 
 def keep_recorded_impl(config: dict, old: dict, requested: str) -> dict:
-    """On ``--resume``: with ``--physics-impl auto`` the run goes on with the physics it
-    recorded (a config without ``physics``, or without its ``impl``, ran on MJX-JAX), whatever
-    this machine would pick; an explicit ``jax`` / ``warp`` is compared like any other option."""
+    """On ``--resume``, in place: with ``--physics-impl auto`` the run goes on with the physics
+    it recorded (a config without ``physics``, or without its ``impl``, ran on MJX-JAX),
+    whatever this machine would pick; an explicit ``jax`` / ``warp`` is compared like any other
+    option. Returns ``config``."""
     if requested != "auto" or "task" not in config:
         return config
     recorded = (old.get("physics") or {}).get("impl", "jax")
     physics = dict(config.get("physics") or {"substeps": None, "solver": None})
     physics["impl"] = recorded
-    config = dict(config)
     if recorded == "jax" and not any(v is not None for k, v in physics.items() if k != "impl"):
         config.pop("physics", None)
     else:

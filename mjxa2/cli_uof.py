@@ -297,6 +297,7 @@ def main(argv=None, experiment: str = "uof") -> int:
                 old = io.load_config(out)
             except io.RunFileError as e:
                 fail(str(e))
+            cli.keep_recorded_impl(config, old, getattr(args, "physics_impl", "auto"))
             diff = sorted(k for k in set(old) | set(config) if k not in _RESUMABLE
                           and k not in ("env", "versions")
                           and io.to_jsonable(old.get(k)) != io.to_jsonable(config.get(k)))

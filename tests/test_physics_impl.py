@@ -69,14 +69,16 @@ def test_impl_option_is_checked_and_resolved():
 
 
 def test_resume_keeps_the_recorded_physics():
-    new = {"task": "chest_push", "physics": {"substeps": None, "solver": None, "impl": "warp"}}
-    assert "physics" not in cli.keep_recorded_impl(new, {"task": "chest_push"}, "auto")
+    def new():
+        return {"task": "chest_push", "physics": {"substeps": None, "solver": None,
+                                                  "impl": "warp"}}
+    assert "physics" not in cli.keep_recorded_impl(new(), {"task": "chest_push"}, "auto")
     old = {"physics": {"substeps": 6, "solver": [2, 4], "impl": "warp"}}
     got = cli.keep_recorded_impl({"task": "chest_push", "physics": {
         "substeps": 6, "solver": [2, 4], "impl": "jax"}}, old, "auto")
     assert got["physics"]["impl"] == "warp"
     # an explicit choice is compared as given
-    assert cli.keep_recorded_impl(new, {"task": "chest_push"}, "warp") is new
+    assert cli.keep_recorded_impl(new(), {"task": "chest_push"}, "warp") == new()
 
 
 def test_make_env_sizes_warp_data_for_the_run():
