@@ -41,7 +41,7 @@ class BlockStackConfig:
     """control steps per episode"""
     distance_threshold: float = 0.03
     """Euclidean goal tolerance (m)"""
-    scene: scene.SceneConfig = scene.SceneConfig()
+    scene: scene.SceneConfig = scene.A2_SCENE
     """physics settings"""
 
 
@@ -69,7 +69,8 @@ class BlockStack(scene.GripperEnv):
 
     def objects_xml(self) -> str:
         return "".join(scene.block_xml(f"block{i}", (-0.52, 0.1 * i - 0.1, scene.BLOCK_Z),
-                                       scene.COLORS[i % 4], mass=self.config.scene.block_mass)
+                                       scene.COLORS[i % 4], mass=self.config.scene.block_mass,
+                                       inertia_scaling=self.config.scene.block_inertia_scaling)
                        for i in range(self.n))
 
     def goal_parts(self) -> dict[str, int]:
@@ -180,7 +181,9 @@ class BlockStack(scene.GripperEnv):
         dest = jnp.where(held | done, carry_dest, jnp.where(width < 0.06, tip, fetch_dest))
         dest = jnp.where(~held & ~done & at_block, tip, dest)
         grip = jnp.where(held | done | at_block, -1.0, 1.0)
-        move = jnp.clip(2.0 * (dest - tip) / self.scene.max_move, -1.0, 1.0)
+        # gain 2 on the tip makes up for the weld's lag; an accumulating (mocap) target takes 1
+        gain = 1.0 if self.scene.target == "mocap" else 2.0
+        move = jnp.clip(gain * (dest - self.command_base(d)) / self.scene.max_move, -1.0, 1.0)
         return jnp.append(move, grip)
 
 

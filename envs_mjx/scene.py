@@ -7,7 +7,9 @@ original is replaced by what the policy actually commands: a Cartesian displacem
 gripper tip and a finger width.
 
 * **Gripper**: a free body welded to a mocap body (Fetch-style). Each control step the mocap
-  target is the current tip position plus ``a[:3] · max_move`` clipped to the workspace, reached
+  target is ``a[:3] · max_move`` from the mocap itself (``SceneConfig.target="mocap"``: the
+  commanded target accumulates, as the authors' Kuka target and Fetch's mocap do; the A2
+  tasks) or from the measured tip (``"tip"``), clipped to the workspace, reached
   by linear interpolation over the substeps (no impulse on a held block). Two slide fingers
   under position control (kp 300, ``finger_kp``): the target pad distance from the centre is
   ``(a[3] + 1) / 2 · 0.035``, so the finger width (pad to pad) lies in [0, 0.07] and reads
@@ -25,7 +27,9 @@ gripper tip and a finger width.
   covers ≈ 0.036 m per full step. Pyramidal cones, condim 3, friction 1, 4 solver / 8
   line-search iterations, dense Jacobian, Euler with eulerdamp, frictionloss and contact
   override off. The authors' PyBullet setting (0.002 × 20 × 5 = 0.2 s per step, a Kuka arm
-  in the loop) is not reproduced: a mocap gripper needs no arm settling time.
+  in the loop) is not reproduced: a mocap gripper needs no arm settling time, and 5× the
+  substeps would cost 5× the physics. Moves are therefore 5× faster than theirs (up to 0.05 m
+  per 0.04 s against per 0.2 s), which a grasp's friction must also bear.
 
 :class:`GripperEnv` is the base of every task: it builds the model from the task's MJCF
 snippet, steps the physics, and reads the gripper and object states the observations need.
@@ -73,18 +77,49 @@ class SceneConfig:
     ls_iterations: int = 8
     """line-search iterations"""
     block_mass: float = 0.05
-    """kg per block"""
+    """kg per block. The authors' ``block.urdf`` has 2 kg, squeezed by 50 N position motors
+    per finger (``kuka.py`` ``move_finger``: ``forces`` 50, any target inside the block) at
+    friction 1: 100 N of friction for 19.6 N of weight. Our fingers squeeze at most
+    ``finger_kp`` × 0.015 = 4.5 N: a 2 kg block does not come up at all. Fingers stiff and
+    force-limited like theirs (``finger_kp`` 25000, ``finger_force`` 50, ``finger_armature`` 0.6,
+    ``finger_damping`` 150) lift it but, at our 5× faster moves, it slips 6 mm in a 0.18 m lift
+    and a grasp 1–1.5 cm off its centre turns it 5–24° even with the wide pads
+    (docs/ab_physics.md). 0.05 kg is held with 9 N of friction for 0.5 N of weight"""
+    block_inertia_scaling: float = 1.0
+    """a block's inertia as a multiple of the solid cube's (mass · 0.03² / 6), the URDF's
+    ``<inertia_scaling>``: the A2 tasks use 3 (:data:`A2_SCENE`)"""
+    target: str = "tip"
+    """what a control step's mocap target is built from (:meth:`GripperEnv.command_base`; the
+    A2 tasks use ``mocap``, :data:`A2_SCENE`): ``mocap`` — the mocap's own position
+    + a[:3]·max_move, the commanded target accumulating as the authors' Kuka
+    (``kuka.py`` ``apply_action``: ``end_effector_target += a[:3] * 0.05``) and gym's Fetch
+    (``mocap_set_action``) do; ``tip`` — the measured tip + a[:3]·max_move, which re-bases the
+    target on a tip that hangs below the mocap by the weld's sag, so a zero action sinks the
+    gripper every step (0.084 mm, 4.2 mm an episode: ``tests/test_blocks.py``)"""
+    max_lead: float = 0.05
+    """``target="mocap"``: the mocap is kept within this distance (m, per axis) of the tip, so
+    that a blocked gripper (a block against a wall) pushes with a bounded weld force as the
+    Kuka's torque-limited joints do, instead of the mocap running away up to the workspace
+    bounds; the weld's sag (≈ 0.1 mm) and its lag in a full-speed move (≈ 0.02 m) pass"""
     unroll: bool = False
     """unroll the substep loop (fewer device-side loop iterations, a larger program)"""
     finger_kp: float = 300.0
     """finger position-actuator gain (N/m): the squeeze of a block is kp × (block face − target)"""
+    finger_force: float = 0.0
+    """largest squeeze (N) of each finger's actuator, 0: unlimited (kp × error)"""
+    finger_armature: float = 0.001
+    """armature (kg) of each finger's slide joint"""
+    finger_damping: float = 5.0
+    """damping (N·s/m) of each finger's slide joint"""
     finger_max: float = FINGER_MAX
     """pad distance from the centre when fully open (m); the finger width lies in
     [0, 2 · finger_max]. The UOF stacking tasks use 0.05 (thesis 5.3.2: width in [0, 0.1])"""
     finger_pad_dx: float = 0.0
-    """0: each finger is one vertical capsule (the default); > 0: two, at x = ±finger_pad_dx,
-    a pad wide along x like the authors' box fingers (an experiment: an off-centre grasp that
-    one capsule touches at the block's corner, ``bench/chest_lift_physics.py``). GAM's contact
+    """0: each finger is one vertical capsule; > 0: two, at x = ±finger_pad_dx, a pad wide
+    along x like the authors' box fingers (the A2 tasks: 0.0125, :data:`A2_SCENE`; one capsule
+    lets a block grasped 1.25 cm off its centre turn ≈ 11° and one at 1.5 cm, where the capsule
+    meets its edge, flip out: ``tests/test_blocks.py``; two cost ≈ 17 % more CPU physics,
+    ``bench/finger_pads_cost.py``). GAM's contact
     reads (``hook_manip.finger_geoms``) and grasp checks (``mjxa2/grasping.py``) assume one."""
     solver_loop: str = "while"
     """``while``: MJX's solver loop (data-dependent, its predicate read on the host each iteration
@@ -95,7 +130,16 @@ class SceneConfig:
     needs warp-lang and a GPU; an experiment for the latency-bound loop, not yet validated)"""
 
 
+#: the A2 tasks' scene (BlockStack, ChestPush, ChestPickAndPlace), as pybullet_multigoal_gym v1.2
+#: has it (docs/ab_physics.md): the block's inertia 3 × the solid cube's (``block.urdf``
+#: ``<inertia_scaling>`` 3), the target accumulating (``kuka.py`` ``end_effector_target``), finger
+#: pads 0.025 wide along x (``iiwa14_parallel_jaw.urdf``: finger boxes 0.025 × 0.01 × 0.08) as
+#: two capsules per finger at x = ±0.0125 — what keeps a block grasped 1.5 cm off its centre level.
+#: The block's mass stays 0.05 kg (theirs: 2 kg; see ``SceneConfig.block_mass``).
+A2_SCENE = SceneConfig(block_inertia_scaling=3.0, target="mocap", finger_pad_dx=0.0125)
+
 SOLVER_LOOPS = ("while", "fixed")
+TARGETS = ("mocap", "tip")
 
 
 def parse_solver(text: str) -> tuple[int, int]:
@@ -138,10 +182,16 @@ def with_physics(cfg: SceneConfig, substeps: int | None = None,
 
 
 def block_xml(name: str, pos, color: str = COLORS[0], half: float = BLOCK_HALF,
-              mass: float = 0.05) -> str:
-    """A free box that collides with the table, other objects and the fingers."""
+              mass: float = 0.05, inertia_scaling: float = 1.0) -> str:
+    """A free box that collides with the table, other objects and the fingers; its inertia is
+    ``inertia_scaling`` × the solid cube's, as PyBullet applies a URDF's ``<inertia_scaling>``
+    (``URDF2Bullet.cpp``: the shape's inertia × the scaling; the URDF's ``<inertia>`` is read
+    only with ``URDF_USE_INERTIA_FROM_FILE``, which the authors' env does not pass)."""
     x, y, z = pos
-    return (f'<body name="{name}" pos="{x} {y} {z}"><freejoint name="{name}"/>'
+    i = inertia_scaling * mass * (2 * half) ** 2 / 6
+    body = f'<inertial pos="0 0 0" mass="{mass}" diaginertia="{i:.6g} {i:.6g} {i:.6g}"/>'
+    body = body if inertia_scaling != 1.0 else ""
+    return (f'<body name="{name}" pos="{x} {y} {z}"><freejoint name="{name}"/>{body}'
             f'<geom name="{name}" type="box" size="{half} {half} {half}" mass="{mass}" '
             f'rgba="{color}" contype="{OBJECT}" conaffinity="{STATIC | OBJECT | FINGER}"/></body>')
 
@@ -154,6 +204,8 @@ def scene_xml(objects: str, cfg: SceneConfig, extra: str = "") -> str:
     finger = (f'type="capsule" size="{r} 0.015" mass="0.02" rgba="0.3 0.3 0.3 1" '
               f'contype="{FINGER}" conaffinity="{OBJECT}" friction="1 0.005 0.0001"')
     dx = cfg.finger_pad_dx
+    f = cfg.finger_force
+    force = f' forcerange="{-f} {f}"' if f > 0 else ""
 
     def pads(name, y):
         if dx <= 0:
@@ -181,13 +233,13 @@ def scene_xml(objects: str, cfg: SceneConfig, extra: str = "") -> str:
       <geom name="palm" type="box" size="0.012 0.05 0.01" pos="0 0 0.045" mass="0.2"
             rgba="0.4 0.4 0.4 1" contype="0" conaffinity="0"/>
       <body name="finger_l">
-        <joint name="finger_l" type="slide" axis="0 1 0" range="0 {cfg.finger_max}" damping="5"
-               armature="0.001"/>
+        <joint name="finger_l" type="slide" axis="0 1 0" range="0 {cfg.finger_max}" damping="{cfg.finger_damping}"
+               armature="{cfg.finger_armature}"/>
         {pads("finger_l", r)}
       </body>
       <body name="finger_r">
-        <joint name="finger_r" type="slide" axis="0 -1 0" range="0 {cfg.finger_max}" damping="5"
-               armature="0.001"/>
+        <joint name="finger_r" type="slide" axis="0 -1 0" range="0 {cfg.finger_max}" damping="{cfg.finger_damping}"
+               armature="{cfg.finger_armature}"/>
         {pads("finger_r", -r)}
       </body>
     </body>
@@ -195,8 +247,8 @@ def scene_xml(objects: str, cfg: SceneConfig, extra: str = "") -> str:
   </worldbody>
   <equality><weld body1="mocap" body2="gripper" solref="0.01 1"/></equality>
   <actuator>
-    <position name="finger_l" joint="finger_l" kp="{cfg.finger_kp}" ctrlrange="0 {cfg.finger_max}"/>
-    <position name="finger_r" joint="finger_r" kp="{cfg.finger_kp}" ctrlrange="0 {cfg.finger_max}"/>
+    <position name="finger_l" joint="finger_l" kp="{cfg.finger_kp}" ctrlrange="0 {cfg.finger_max}"{force}/>
+    <position name="finger_r" joint="finger_r" kp="{cfg.finger_kp}" ctrlrange="0 {cfg.finger_max}"{force}/>
   </actuator>
   {extra}
 </mujoco>"""
@@ -273,14 +325,16 @@ class GripperEnv(GoalEnv):
 
     def physics_step(self, data: mjx.Data, action: jax.Array, yaw: jax.Array | None = None,
                      sys: mjx.Model | None = None) -> mjx.Data:
-        """One control step: mocap target = tip + a[:3]·max_move (clipped to the workspace),
-        interpolated over the substeps; finger targets (a[3] + 1)/2 · ``finger_max``.
+        """One control step: mocap target = mocap + a[:3]·max_move (``SceneConfig.target``; the
+        mocap kept within ``max_lead`` of the tip) or tip + a[:3]·max_move, clipped to the
+        workspace, interpolated over the substeps; finger targets (a[3] + 1)/2 · ``finger_max``.
         ``yaw`` (rad), when given, is a target yaw of the mocap about the world z axis, also
         interpolated from the mocap's current yaw; ``sys`` replaces ``self.sys``."""
         sys = self.sys if sys is None else sys
         a = jnp.clip(action, -1.0, 1.0)
         start = data.mocap_pos[0]
-        target = jnp.clip(self.tip_pos(data) + a[:3] * self.scene.max_move, self._lo, self._hi)
+        target = jnp.clip(self.command_base(data) + a[:3] * self.scene.max_move,
+                          self._lo, self._hi)
         fingers = jnp.full(self.mj_model.nu, (a[3] + 1.0) * 0.5 * self.scene.finger_max)
         data = data.replace(ctrl=fingers)
         n = self.scene.substeps
@@ -299,6 +353,18 @@ class GripperEnv(GoalEnv):
                 return mjx.step(sys, d)
 
         return jax.lax.fori_loop(0, n, sub, data, unroll=n if self.scene.unroll else 1)
+
+    def command_base(self, data: mjx.Data) -> jax.Array:
+        """The point the next mocap target is a[:3]·max_move away from: the mocap (kept within
+        ``max_lead`` of the tip) for ``SceneConfig.target == "mocap"``, else the tip."""
+        if self.scene.target not in TARGETS:
+            raise ValueError(f"SceneConfig.target must be one of {TARGETS}, "
+                             f"got {self.scene.target!r}")
+        tip = self.tip_pos(data)
+        if self.scene.target == "tip":
+            return tip
+        lead = self.scene.max_lead
+        return jnp.clip(data.mocap_pos[0], tip - lead, tip + lead)
 
     # --- state readers -------------------------------------------------------------------------
     def tip_pos(self, data: mjx.Data) -> jax.Array:

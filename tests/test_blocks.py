@@ -159,3 +159,83 @@ def test_fixed_solver_loop_gives_the_same_physics(env, scripted):
     act = jnp.zeros((2, env.action_size))
     assert whiles(jax.make_jaxpr(jax.vmap(env.step))(one, act).jaxpr) == 1   # MJX's solver
     assert whiles(jax.make_jaxpr(jax.vmap(fixed.step))(one, act).jaxpr) == 0
+
+
+# --- the authors' block and gripper (pybullet_multigoal_gym v1.2; docs/ab_physics.md) ---------
+OLD_SCENE = scene.SceneConfig()      # target from the tip, the solid cube's inertia, one capsule
+OFFSETS = (0.0, 0.0125, 0.015)       # grasp offsets from the block's centre along x (m)
+
+
+def grasp_probe(env):
+    """One compiled program: (a) the tip's drop (m) over 50 zero-action steps from reset;
+    (b) per x offset of ``OFFSETS``, block 0 grasped with the tip that far off its centre
+    (closed 3 steps, finger action −1), lifted 4 steps at z action 1 and held 3 steps (the tip
+    catches up with its target): the block's rise (m) and its largest rotation (degrees) along
+    the lift, then the tip's drop (m) over 10 more zero-motion steps holding it."""
+    qa = env.free_joint("block0")[0]
+    ga = env._gripper_qpos
+    tip = lambda s: s.pipeline_state.qpos[ga:ga + 3]
+    steps = lambda s, a, n: jax.lax.fori_loop(0, n, lambda i, s: env.step(s, a), s)
+
+    def grasp(s0, dx):
+        b = s0.pipeline_state.qpos[qa:qa + 3]
+        qpos = s0.pipeline_state.qpos.at[ga:ga + 3].set(b + jnp.array([dx, 0.0, 0.0]))
+        s = steps(s0.replace(pipeline_state=env.physics_reset(qpos)),
+                  jnp.array([0.0, 0.0, 0.0, -1.0]), 3)
+
+        def lift(s, _):
+            s = env.step(s, jnp.array([0.0, 0.0, 1.0, -1.0]))
+            w = s.pipeline_state.qpos[qa + 3]
+            return s, 2 * jnp.degrees(jnp.arccos(jnp.clip(jnp.abs(w), 0.0, 1.0)))
+        s, turn = jax.lax.scan(lift, s, None, length=4)
+        s = steps(s, jnp.array([0.0, 0.0, 0.0, -1.0]), 3)
+        rise = s.pipeline_state.qpos[qa + 2] - b[2]
+        z = tip(s)[2]
+        held_drop = z - tip(steps(s, jnp.array([0.0, 0.0, 0.0, -1.0]), 10))[2]
+        return rise, turn.max(), held_drop
+
+    @jax.jit
+    def run(key):
+        s0 = env.reset(key)
+        free_drop = tip(s0)[2] - tip(steps(s0, jnp.zeros(4), 50))[2]
+        return free_drop, jax.vmap(grasp, (None, 0))(s0, jnp.array(OFFSETS))
+
+    free_drop, (rise, turn, held_drop) = jax.tree.map(np.asarray, run(jax.random.PRNGKey(3)))
+    return {"free_drop": float(free_drop), "rise": rise, "turn": turn, "held_drop": held_drop}
+
+
+@pytest.fixture(scope="module")
+def probes(env):
+    return grasp_probe(env), grasp_probe(envs_mjx.make("block_stack", scene=OLD_SCENE))
+
+
+def test_block_inertia_is_the_authors_scaled_cube(env):
+    """PyBullet loads the authors' block.urdf (2 kg, ``<inertia>`` 0.1, ``<inertia_scaling>``
+    3, no URDF_USE_INERTIA_FROM_FILE) with 3 × the solid cube's inertia (getDynamicsInfo:
+    9e-4 kg·m² per axis); the A2 tasks' block has that ratio, UOF's scene keeps the cube's."""
+    cube = 0.05 * 0.03 ** 2 / 6
+    body = env.mj_model.body("block0").id
+    np.testing.assert_allclose(env.mj_model.body_inertia[body], [3 * cube] * 3, rtol=1e-4)
+    old = envs_mjx.make("block_stack", scene=OLD_SCENE).mj_model
+    np.testing.assert_allclose(old.body_inertia[body], [cube] * 3, rtol=1e-4)
+
+
+def test_zero_action_keeps_the_gripper_up(probes):
+    """A zero action leaves the gripper where it is: the mocap target accumulates from the
+    mocap (``SceneConfig.target="mocap"``, the authors' ``end_effector_target``), so the weld's
+    sag is paid once; built from the measured tip (``"tip"``) it sinks every step."""
+    new, old = probes
+    assert new["free_drop"] < 0.0003                    # ≈ 0.12 mm: the weld's sag, once
+    assert old["free_drop"] > 0.003                     # ≈ 4.2 mm (0.084 mm a step)
+    assert np.all(np.abs(new["held_drop"]) < 0.0003)    # holding the block: the sag, once
+    held = old["rise"] > 0.1
+    assert np.all(old["held_drop"][held] > 0.0005), old  # 0.07–0.11 mm a step
+
+
+def test_off_centre_grasp_lifts_level(probes):
+    """The authors' 2.5 cm-wide finger pads (two capsules per finger at x = ±0.0125) lift a
+    block grasped 1.25 and 1.5 cm off its centre level; one capsule per finger lets it pivot
+    (≈ 11° at 1.25 cm) or flip out (at 1.5 cm, where the capsule meets the block's edge)."""
+    new, old = probes
+    assert np.all(new["rise"] > 0.15) and np.all(new["turn"] < 3.0), new
+    assert old["turn"][1] > 5.0 and (old["turn"][2] > 45.0 or old["rise"][2] < 0.05), old
