@@ -6,8 +6,11 @@ Following the authors' ``KukaChestPushEnv`` / ``KukaChestPickAndPlaceEnv`` with 
 gripper-informed goal of their A2 runs (``grip_informed_goal``) and their chest URDFs
 (``chest_front_sliding_door.urdf``, ``chest_up_sliding_door.urdf``):
 
-* chest: base (back wall centre) at (−0.695, y, 0.21), y ~ U(−0.15, 0.15); walls 0.01 thick,
-  0.10 high, standing on the table; interior x ∈ [−0.69, −0.60], y ∈ y_c ± 0.06. Chest centre
+* chest: base (back wall centre) at (−0.70, y, 0.21), fixed at y = 0 as in the authors' v1.2
+  env (``chest_robot`` loaded once at ``object_initial_pos['chest']`` (−0.7, 0, 0.21) and never
+  moved: its ``chest_pos_y_range`` 0.15 is set but unused); ``chest_y_range`` > 0 draws
+  y ~ U(±chest_y_range) every episode instead. Walls 0.01 thick,
+  0.10 high, standing on the table; interior x ∈ [−0.695, −0.605], y ∈ y_c ± 0.06. Chest centre
   C = base + (0.05, 0, ·) at z = 0.175 (a block on the table inside); chest top = C at z 0.3.
   *ChestPush*: a fixed lid, the front door (x = −0.59, 0.14 × 0.10) slides along +y over
   [0, 0.12]; a handle rod along x sticks out of it toward the robot at z 0.25.
@@ -15,7 +18,7 @@ gripper-informed goal of their A2 runs (``grip_informed_goal``) and their chest 
   (backwards, off the box); a handle rod along x sticks out of its front edge at y_c + 0.065.
 * the door latches: once its joint is within 0.01 of fully open it is held fully open for the
   rest of the episode (``door_latched`` in ``info``).
-* reset: chest y as above; block xy ~ U(x ∈ [−0.54, −0.40], y ∈ [−0.15, 0.15]) — the authors'
+* reset: chest y as above (0 by default); block xy ~ U(x ∈ [−0.54, −0.40], y ∈ [−0.15, 0.15]) — the authors'
   object range (gripper start ± 0.1, x inset by 0.03) shifted by +0.05 in x and widened by
   0.05 in y for the chest tasks — ≥ 0.06 from the gripper's start; door closed; gripper at
   (−0.52, 0, 0.25) with the fingers open.
@@ -37,7 +40,8 @@ Deviations from the URDFs (each needed by MJX speed or by the absent Kuka):
 
 * **The chest's y is a slide joint** (armature and damping 100, reset to its value with zero
   velocity after every control step), the door a slide-jointed child body: MJX models are
-  shared by the batch, so a random chest y cannot be a static geom, and a mocap body would not
+  shared by the batch, so a random chest y (``chest_y_range`` > 0) cannot be a static geom
+  (at the default 0 the joint stays at 0), and a mocap body would not
   do — MJX places mocap bodies after its kinematic tree pass, so their children (the door)
   would stay at the model's default pose.
 * **Handle geoms are capsules** (capsule–capsule: one closed-form contact; MJX collides a
@@ -78,8 +82,8 @@ import jax.numpy as jnp
 from envs_mjx import scene
 from envs_mjx.core import State, register
 
-CHEST_BASE = (-0.695, 0.0, 0.21)
-CHEST_Y_RANGE = 0.15
+CHEST_BASE = (-0.70, 0.0, 0.21)   # v1.2 object_initial_pos['chest'] (getBasePositionAndOrientation)
+CHEST_Y_RANGE = 0.15             # the range of the ``chest_y_range`` option
 CENTRE_DX = 0.05                 # chest centre = base + 0.05 in x
 CHEST_TOP_Z = 0.3
 OBJ_LO, OBJ_HI = (-0.54, -0.15), (-0.40, 0.15)
@@ -100,7 +104,10 @@ class ChestPushConfig:
     """control steps per episode (authors' code 50; thesis text 30)"""
     distance_threshold: float = 0.05
     """Euclidean goal tolerance (m)"""
-    scene: scene.SceneConfig = scene.SceneConfig()
+    chest_y_range: float = 0.0
+    """0: the chest fixed at y = 0 (the authors' v1.2 env); > 0: its y ~ U(±chest_y_range)
+    every episode (``CHEST_Y_RANGE`` 0.15: the range v1.2 sets but never uses)"""
+    scene: scene.SceneConfig = scene.A2_SCENE
     """physics settings"""
 
 
@@ -112,7 +119,10 @@ class ChestPickAndPlaceConfig:
     """control steps per episode"""
     distance_threshold: float = 0.03
     """Euclidean goal tolerance (m)"""
-    scene: scene.SceneConfig = scene.SceneConfig()
+    chest_y_range: float = 0.0
+    """0: the chest fixed at y = 0 (the authors' v1.2 env); > 0: its y ~ U(±chest_y_range)
+    every episode"""
+    scene: scene.SceneConfig = scene.A2_SCENE
     """physics settings"""
 
 
@@ -186,7 +196,8 @@ class ChestEnv(scene.GripperEnv):
 
     def objects_xml(self) -> str:
         block = scene.block_xml("block", (-0.47, 0.1, scene.BLOCK_Z), scene.COLORS[0],
-                                mass=self.config.scene.block_mass)
+                                mass=self.config.scene.block_mass,
+                                inertia_scaling=self.config.scene.block_inertia_scaling)
         proxy = (f'<geom name="block_proxy" type="sphere" size="{scene.BLOCK_HALF}" mass="0" '
                  f'rgba="0 0 0 0" contype="0" conaffinity="{WALL}"/>')
         block = block.replace("</body>", proxy + "</body>")
@@ -252,7 +263,8 @@ class ChestEnv(scene.GripperEnv):
     # --- dynamics ------------------------------------------------------------------------------
     def reset(self, rng: jax.Array) -> State:
         k_chest, k_block = jax.random.split(rng)
-        cy = jax.random.uniform(k_chest, (), minval=-CHEST_Y_RANGE, maxval=CHEST_Y_RANGE)
+        r = self.config.chest_y_range
+        cy = jax.random.uniform(k_chest, (), minval=-r, maxval=r)
         chest_pos = jnp.array(CHEST_BASE).at[1].set(cy)
         qpos = self.initial_qpos()
         ga, ba = self._gripper_qpos, self._block_qpos
@@ -292,8 +304,14 @@ class ChestEnv(scene.GripperEnv):
                              reward=self.compute_reward(obs["achieved_goal"], goal))
 
     # --- scripted-controller helpers -----------------------------------------------------------
-    def _move(self, tip, dest, gain=1.0):
-        return jnp.clip(gain * (dest - tip) / self.scene.max_move, -1.0, 1.0)
+    def _move(self, data, dest, gain=1.0):
+        """The action that moves the commanded target toward ``dest``: ``gain`` × the gap from
+        the tip (``target="tip"``, where the gain > 1 makes up for the weld's lag) or at most
+        1 × the gap from the mocap (``target="mocap"``, an accumulating target: a gain > 1
+        would overshoot)."""
+        if self.scene.target == "mocap":
+            gain = jnp.minimum(gain, 1.0)
+        return jnp.clip(gain * (dest - self.command_base(data)) / self.scene.max_move, -1.0, 1.0)
 
     def _via(self, tip, dest, safe_z):
         """Toward ``dest``, over ``safe_z`` while far from it in xy."""
@@ -396,7 +414,7 @@ class ChestPush(ChestEnv):
         dest = jnp.where(opened, block_dest, door_dest)
         grip = jnp.where(opened, -1.0, door_grip)
         gain = jnp.where((opened & pushing) | (~opened & engaged), 1.0, 1.5)
-        return jnp.append(self._move(tip, dest, gain), grip)
+        return jnp.append(self._move(d, dest, gain), grip)
 
     @staticmethod
     def _pusher(u):
@@ -519,7 +537,7 @@ class ChestPickAndPlace(ChestEnv):
         dest = jnp.where(opened, block_dest, lid_dest)
         grip = jnp.where(opened, block_grip, 1.0)
         gain = jnp.where(opened, gain, 1.0)
-        return jnp.append(self._move(tip, dest, gain), grip)
+        return jnp.append(self._move(d, dest, gain), grip)
 
 
 register("chest_push", ChestPush, ChestPushConfig)

@@ -57,9 +57,8 @@ def test_shapes_and_reset_layout(task):
     assert s0.reward.shape == s0.done.shape == (N,) and not bool(jnp.any(s0.done))
     ag, dg = np.asarray(s0.obs["achieved_goal"]), np.asarray(s0.obs["desired_goal"])
     cp = np.asarray(s0.info["chest_pos"])
-    # chest: base (−0.695, y, 0.21), y ∈ ±0.15; door closed; final goal at the chest centre
-    np.testing.assert_allclose(cp[:, [0, 2]], np.tile([-0.695, 0.21], (N, 1)), atol=1e-6)
-    assert np.all(np.abs(cp[:, 1]) <= 0.15) and np.ptp(cp[:, 1]) > 0.05
+    # chest: fixed at (−0.70, 0, 0.21) as in v1.2; door closed; final goal at the chest centre
+    np.testing.assert_allclose(cp, np.tile([-0.70, 0.0, 0.21], (N, 1)), atol=1e-6)
     np.testing.assert_allclose(ag[:, 0], 0.0, atol=1e-6)
     np.testing.assert_allclose(dg[:, 0], upper)
     np.testing.assert_allclose(dg[:, 1:4], cp + [0.05, 0.0, -0.035], atol=1e-6)
@@ -164,8 +163,8 @@ def test_physics_fault_flags_corrupted_state(task):
 
 
 def test_finger_pads_option_builds_two_capsules_per_finger():
-    """``SceneConfig.finger_pad_dx`` > 0 puts two capsules per finger at x = ±dx (the wide-pad
-    experiment of bench/chest_lift_physics.py); the default keeps one, at x = 0."""
+    """``SceneConfig.finger_pad_dx`` > 0 puts two capsules per finger at x = ±dx; the A2 tasks
+    use 0.0125 (the authors' 0.025-wide finger pads, ``scene.A2_SCENE``), 0 keeps one, at 0."""
     import dataclasses
 
     def finger_geoms(env):
@@ -178,9 +177,21 @@ def test_finger_pads_option_builds_two_capsules_per_finger():
         return out
 
     base = envs_mjx.default_config("chest_pick_and_place").scene
-    plain = envs_mjx.make("chest_pick_and_place")
-    wide = envs_mjx.make("chest_pick_and_place",
-                         scene=dataclasses.replace(base, finger_pad_dx=0.0125))
+    plain = envs_mjx.make("chest_pick_and_place",
+                          scene=dataclasses.replace(base, finger_pad_dx=0.0))
+    wide = envs_mjx.make("chest_pick_and_place")
     assert finger_geoms(plain) == {"finger_l": [0.0], "finger_r": [0.0]}
     assert finger_geoms(wide) == {"finger_l": [-0.0125, 0.0125], "finger_r": [-0.0125, 0.0125]}
     assert wide.mj_model.ngeom == plain.mj_model.ngeom + 2
+
+
+def test_chest_y_range_option_draws_the_chest_y():
+    """``chest_y_range`` 0.15 draws the chest's y from ±0.15 every episode (the range v1.2 sets
+    but never uses); the default 0 keeps the chest at y = 0, where v1.2 loads it once."""
+    env = envs_mjx.make("chest_pick_and_place", chest_y_range=chest.CHEST_Y_RANGE)
+    s0 = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), N))
+    cp = np.asarray(s0.info["chest_pos"])
+    assert np.all(np.abs(cp[:, 1]) <= 0.15) and np.ptp(cp[:, 1]) > 0.05
+    np.testing.assert_allclose(np.asarray(s0.pipeline_state.qpos[:, env._chest_qpos]), cp[:, 1])
+    np.testing.assert_allclose(np.asarray(s0.obs["desired_goal"][:, 1:3]),
+                               cp[:, :2] + [0.05, 0.0], atol=1e-6)
