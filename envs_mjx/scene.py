@@ -82,8 +82,8 @@ class SceneConfig:
     friction 1: 100 N of friction for 19.6 N of weight. Our fingers squeeze at most
     ``finger_kp`` × 0.015 = 4.5 N: a 2 kg block does not come up at all. Fingers stiff and
     force-limited like theirs (``finger_kp`` 25000, ``finger_force`` 50, ``finger_armature`` 0.6,
-    ``finger_damping`` 150) lift it but, at our 5× faster moves, it slips 6 mm in a 0.18 m lift
-    and a grasp 1–1.5 cm off its centre turns it 5–24° even with the wide pads
+    ``finger_damping`` 150) lift it but, at our 5× faster moves, it slips 7–13 mm in a 0.18 m
+    lift, and a grasp 1–1.5 cm off its centre turns it 5–24° even with the wide pads
     (docs/ab_physics.md). 0.05 kg is held with 9 N of friction for 0.5 N of weight"""
     block_inertia_scaling: float = 1.0
     """a block's inertia as a multiple of the solid cube's (mass · 0.03² / 6), the URDF's
