@@ -9,18 +9,18 @@ gripper-informed goal of their A2 runs (``grip_informed_goal``) and their chest 
 * chest: base (back wall centre) at (−0.70, y, 0.21), fixed at y = 0 as in the authors' v1.2
   env (``chest_robot`` loaded once at ``object_initial_pos['chest']`` (−0.7, 0, 0.21) and never
   moved: its ``chest_pos_y_range`` 0.15 is set but unused); ``chest_y_range`` > 0 draws
-  y ~ U(±chest_y_range) every episode instead. Walls 0.01 thick,
-  0.10 high, standing on the table; interior x ∈ [−0.695, −0.605], y ∈ y_c ± 0.06. Chest centre
+  y ~ U(±chest_y_range) every episode instead. Walls 0.01 thick, 0.10 high, standing on the
+  table; interior x ∈ [−0.695, −0.605], y ∈ y_c ± 0.06. Chest centre
   C = base + (0.05, 0, ·) at z = 0.175 (a block on the table inside); chest top = C at z 0.3.
-  *ChestPush*: a fixed lid, the front door (x = −0.59, 0.14 × 0.10) slides along +y over
+  *ChestPush*: a fixed lid, the front door (x = −0.595, 0.14 × 0.10) slides along +y over
   [0, 0.12]; a handle rod along x sticks out of it toward the robot at z 0.25.
   *ChestPickAndPlace*: a front wall, the lid (0.11 × 0.14) slides along −x over [0, 0.10]
   (backwards, off the box); a handle rod along x sticks out of its front edge at y_c + 0.065.
 * the door latches: once its joint is within 0.01 of fully open it is held fully open for the
   rest of the episode (``door_latched`` in ``info``).
-* reset: chest y as above (0 by default); block xy ~ U(x ∈ [−0.54, −0.40], y ∈ [−0.15, 0.15]) — the authors'
-  object range (gripper start ± 0.1, x inset by 0.03) shifted by +0.05 in x and widened by
-  0.05 in y for the chest tasks — ≥ 0.06 from the gripper's start; door closed; gripper at
+* reset: chest y as above (0 by default); block xy ~ U(x ∈ [−0.54, −0.40], y ∈ [−0.15, 0.15])
+  — the authors' object range (gripper start ± 0.1, x inset by 0.03) shifted by +0.05 in x and
+  widened by 0.05 in y for the chest tasks — ≥ 0.06 from the gripper's start; door closed; gripper at
   (−0.52, 0, 0.25) with the fingers open.
 * observation (44): gripper (8) + block (16, :meth:`GripperEnv.object_obs`) + door joint
   position and velocity (2) + 3 door keypoints (the door's two side edges and the handle tip:
@@ -325,7 +325,7 @@ class ChestEnv(scene.GripperEnv):
 # --- ChestPush --------------------------------------------------------------------------------
 FRONT_HANDLE_Y = -0.02           # door-local y of the handle (URDF: 0, see the module docstring)
 FRONT_HANDLE_Z = 0.04            # door-local z of the handle (table top + 0.09)
-HANDLE_FRONT_X = -0.528          # tip x clear of the handle rods' ends (−0.54) by a finger
+HANDLE_FRONT_X = -0.528          # tip x clear of the handle rods' ends (−0.55) by a finger
 PUSH_SPEED = 0.04                # m per step, the fastest commanded push
 SLIDE_DECEL = 6.0                # m/s², a lower bound of a sliding block's deceleration (μ g)
 STEER_POS = 0.5                  # pusher lean (m) per m the block is off its line

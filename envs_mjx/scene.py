@@ -233,13 +233,13 @@ def scene_xml(objects: str, cfg: SceneConfig, extra: str = "") -> str:
       <geom name="palm" type="box" size="0.012 0.05 0.01" pos="0 0 0.045" mass="0.2"
             rgba="0.4 0.4 0.4 1" contype="0" conaffinity="0"/>
       <body name="finger_l">
-        <joint name="finger_l" type="slide" axis="0 1 0" range="0 {cfg.finger_max}" damping="{cfg.finger_damping}"
-               armature="{cfg.finger_armature}"/>
+        <joint name="finger_l" type="slide" axis="0 1 0" range="0 {cfg.finger_max}"
+               damping="{cfg.finger_damping}" armature="{cfg.finger_armature}"/>
         {pads("finger_l", r)}
       </body>
       <body name="finger_r">
-        <joint name="finger_r" type="slide" axis="0 -1 0" range="0 {cfg.finger_max}" damping="{cfg.finger_damping}"
-               armature="{cfg.finger_armature}"/>
+        <joint name="finger_r" type="slide" axis="0 -1 0" range="0 {cfg.finger_max}"
+               damping="{cfg.finger_damping}" armature="{cfg.finger_armature}"/>
         {pads("finger_r", -r)}
       </body>
     </body>
@@ -247,8 +247,10 @@ def scene_xml(objects: str, cfg: SceneConfig, extra: str = "") -> str:
   </worldbody>
   <equality><weld body1="mocap" body2="gripper" solref="0.01 1"/></equality>
   <actuator>
-    <position name="finger_l" joint="finger_l" kp="{cfg.finger_kp}" ctrlrange="0 {cfg.finger_max}"{force}/>
-    <position name="finger_r" joint="finger_r" kp="{cfg.finger_kp}" ctrlrange="0 {cfg.finger_max}"{force}/>
+    <position name="finger_l" joint="finger_l" kp="{cfg.finger_kp}"
+              ctrlrange="0 {cfg.finger_max}"{force}/>
+    <position name="finger_r" joint="finger_r" kp="{cfg.finger_kp}"
+              ctrlrange="0 {cfg.finger_max}"{force}/>
   </actuator>
   {extra}
 </mujoco>"""
