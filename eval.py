@@ -22,7 +22,6 @@ another stacking task of the same shapes without further training (thesis 5.5.4)
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -185,30 +184,9 @@ def check_checkpoint(run: Path, template) -> None:
         fail(str(e))
 
 
-def _saved_config(default, saved):
-    """The task config a run was trained with: ``default`` (a dataclass) with the fields of
-    ``saved`` (its ``dataclasses.asdict`` in config.json) put back, nested dataclasses too."""
-    if not dataclasses.is_dataclass(default) or not isinstance(saved, dict):
-        return default
-    out = {}
-    for f in dataclasses.fields(default):
-        if f.name not in saved:
-            continue
-        d, v = getattr(default, f.name), saved[f.name]
-        if dataclasses.is_dataclass(d):
-            v = _saved_config(d, v)
-        elif isinstance(d, tuple) and isinstance(v, list):
-            v = tuple(v)
-        out[f.name] = v
-    return dataclasses.replace(default, **out)
-
-
 def run_env(cfg: dict):
     """The task env a run was trained with (its saved config)."""
-    import envs_mjx
-    env_cfg = _saved_config(envs_mjx.default_config(cfg["task"]), cfg.get("env", {}))
-    return envs_mjx.make(cfg["task"], **{f.name: getattr(env_cfg, f.name)
-                                         for f in dataclasses.fields(env_cfg)})
+    return cli.make_env(cfg)
 
 
 def load_uof_run(run: Path):

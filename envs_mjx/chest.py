@@ -104,9 +104,10 @@ class ChestPushConfig:
     """control steps per episode (authors' code 50; thesis text 30)"""
     distance_threshold: float = 0.05
     """Euclidean goal tolerance (m)"""
-    chest_y_range: float = 0.0
+    chest_y_range: float = dataclasses.field(default=0.0, metadata={"before": 0.15})
     """0: the chest fixed at y = 0 (the authors' v1.2 env); > 0: its y ~ U(±chest_y_range)
-    every episode (``CHEST_Y_RANGE`` 0.15: the range v1.2 sets but never uses)"""
+    every episode (``CHEST_Y_RANGE`` 0.15: the range v1.2 sets but never uses; a run recorded
+    without this field drew it so)"""
     scene: scene.SceneConfig = scene.A2_SCENE
     """physics settings"""
 
@@ -119,9 +120,9 @@ class ChestPickAndPlaceConfig:
     """control steps per episode"""
     distance_threshold: float = 0.03
     """Euclidean goal tolerance (m)"""
-    chest_y_range: float = 0.0
+    chest_y_range: float = dataclasses.field(default=0.0, metadata={"before": 0.15})
     """0: the chest fixed at y = 0 (the authors' v1.2 env); > 0: its y ~ U(±chest_y_range)
-    every episode"""
+    every episode (a run recorded without this field drew it from ±0.15)"""
     scene: scene.SceneConfig = scene.A2_SCENE
     """physics settings"""
 

@@ -199,8 +199,46 @@ def physics_worlds(config: dict, num_subgoals: int) -> int:
     return len(config.get("members", [None])) * per_member
 
 
+def saved_task_config(task: str, saved: dict | None):
+    """The task config a run was trained with: the task's default config with the fields of
+    ``saved`` (its ``dataclasses.asdict`` in ``config.json``) put back, nested dataclasses too.
+    A field the saved config lacks was added after the run was made, and takes the value that
+    reproduces the behaviour before it: its ``metadata["before"]``, else its class default
+    (e.g. ``SceneConfig``'s own defaults, where the A2 tasks' ``A2_SCENE`` differs)."""
+    import envs_mjx
+
+    default = envs_mjx.default_config(task)
+    return default if saved is None else _restore(default, saved)
+
+
+def _restore(default, saved):
+    import dataclasses
+
+    if not dataclasses.is_dataclass(default) or not isinstance(saved, dict):
+        return default
+    out = {}
+    for f in dataclasses.fields(default):
+        d = getattr(default, f.name)
+        if f.name not in saved:
+            if "before" in f.metadata:
+                out[f.name] = f.metadata["before"]
+            elif dataclasses.is_dataclass(d):
+                out[f.name] = _restore(d, {})
+            elif f.default is not dataclasses.MISSING:
+                out[f.name] = f.default
+            continue
+        v = saved[f.name]
+        if dataclasses.is_dataclass(d):
+            v = _restore(d, v)
+        elif isinstance(d, tuple) and isinstance(v, list):
+            v = tuple(v)
+        out[f.name] = v
+    return dataclasses.replace(default, **out)
+
+
 def make_env(config: dict, worlds: int | None = None, **overrides):
-    """The run's task, with its ``physics`` (``--substeps``, ``--solver``, ``--finger-kp``,
+    """The run's task: its recorded task config (``env``, :func:`saved_task_config`; a new run:
+    the task's default) with its ``physics`` (``--substeps``, ``--solver``, ``--finger-kp``,
     ``--finger-pad``, ``--solver-loop``, ``--physics-impl``; a config without ``impl`` ran on
     MJX-JAX); ``worlds``: the largest batch of one physics call (default
     :func:`physics_worlds`; MuJoCo Warp only); ``overrides``: more task-config fields (e.g.
@@ -209,20 +247,22 @@ def make_env(config: dict, worlds: int | None = None, **overrides):
 
     import envs_mjx
 
+    task_cfg = saved_task_config(config["task"], config.get("env"))
+    fields = {f.name: getattr(task_cfg, f.name) for f in dataclasses.fields(task_cfg)}
     physics = config.get("physics")
-    if not physics:
-        return envs_mjx.make(config["task"], **overrides)
-    from envs_mjx import scene
-    cfg = scene.with_physics(envs_mjx.default_config(config["task"]).scene, physics["substeps"],
-                             physics["solver"] and tuple(physics["solver"]),
-                             physics.get("finger_kp"), physics.get("finger_pad_dx"),
-                             physics.get("solver_loop"))
-    impl = physics.get("impl", "jax")
-    if impl == "warp":
-        if worlds is None:
+    if physics:
+        from envs_mjx import scene
+        cfg = scene.with_physics(task_cfg.scene, physics["substeps"],
+                                 physics["solver"] and tuple(physics["solver"]),
+                                 physics.get("finger_kp"), physics.get("finger_pad_dx"),
+                                 physics.get("solver_loop"))
+        impl = physics.get("impl", "jax")
+        if impl == "warp" and worlds is None:
             worlds = physics_worlds(config, envs_mjx.make(config["task"]).num_subgoals)
-        cfg = dataclasses.replace(cfg, impl=scene.resolve_impl(impl), worlds=worlds)
-    return envs_mjx.make(config["task"], scene=cfg, **overrides)
+        fields["scene"] = dataclasses.replace(cfg, impl=scene.resolve_impl(impl),
+                                              worlds=worlds if impl == "warp" else 1)
+    fields.update(overrides)
+    return envs_mjx.make(config["task"], **fields)
 
 
 class StopAtEpochEnd:

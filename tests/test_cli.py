@@ -17,6 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import eval as eval_cli  # noqa: E402
 import train  # noqa: E402
+from mjxa2 import cli  # noqa: E402
 
 TINY = ["--cycles", "2", "--episodes", "4", "--updates-per-cycle", "8", "--test-episodes", "4",
         "--buffer", "4000", "--seeds", "1", "--quiet"]
@@ -101,22 +102,23 @@ def test_uof_physics_options_reach_the_env():
 
     config = cli_uof.validate(cli_uof.build_parser().parse_args(
         ["--task", "2", "--substeps", "6", "--solver", "2/4"]))
-    assert config["physics"] == {"substeps": 6, "solver": (2, 4)}
+    assert config["physics"] == {"substeps": 6, "solver": (2, 4), "impl": "jax"}
     sc = cli.make_env(config).scene
     assert (sc.substeps, sc.iterations, sc.ls_iterations) == (6, 2, 4)
     assert abs(sc.timestep * sc.substeps - 0.04) < 1e-12 and sc.finger_max == 0.05  # the task's own
     assert "physics" not in cli_uof.validate(cli_uof.build_parser().parse_args([]))
     config = cli_uof.validate(cli_uof.build_parser().parse_args(["--finger-kp", "1000"]))
-    assert config["physics"] == {"substeps": None, "solver": None, "finger_kp": 1000.0}
+    assert config["physics"] == {"substeps": None, "solver": None, "impl": "jax",
+                                 "finger_kp": 1000.0}
     env = cli.make_env(config)
     assert (env.scene.finger_kp, env.scene.substeps) == (1000.0, 10)
     assert np.allclose(env.mj_model.actuator_gainprm[:2, 0], 1000.0)   # both fingers' kp
     config = cli_uof.validate(cli_uof.build_parser().parse_args(["--finger-pad", "0.0125"]))
-    assert config["physics"] == {"substeps": None, "solver": None, "finger_pad_dx": 0.0125}
+    assert config["physics"] == {"substeps": None, "solver": None, "impl": "jax", "finger_pad_dx": 0.0125}
     m = cli.make_env(config).mj_model
     assert sum(m.geom_bodyid[g] == m.body("finger_l").id for g in range(m.ngeom)) == 2
     config = cli_uof.validate(cli_uof.build_parser().parse_args(["--solver-loop", "fixed"]))
-    assert config["physics"] == {"substeps": None, "solver": None, "solver_loop": "fixed"}
+    assert config["physics"] == {"substeps": None, "solver": None, "impl": "jax", "solver_loop": "fixed"}
     assert cli.make_env(config).scene.solver_loop == "fixed"
 
 
@@ -163,15 +165,24 @@ def test_physics_options_reach_the_env_and_its_saved_config():
     args = train.build_parser().parse_args(["--task", "block_stack", "--agent", "sac",
                                             "--substeps", "6", "--solver", "2/4"])
     config = train.validate(args)
-    assert config["physics"] == {"substeps": 6, "solver": (2, 4)}
+    assert config["physics"] == {"substeps": 6, "solver": (2, 4), "impl": "jax"}
     env = train.make_env(config)
     sc = env.scene
     assert (sc.substeps, sc.iterations, sc.ls_iterations) == (6, 2, 4)
     assert abs(sc.timestep * sc.substeps - 0.04) < 1e-12
     assert env.mj_model.opt.iterations == 2 and abs(env.mj_model.opt.timestep - 0.04 / 6) < 1e-9
     saved = json.loads(json.dumps(dataclasses.asdict(env.config)))
-    assert eval_cli._saved_config(envs_mjx.default_config("block_stack"), saved).scene == sc
+    assert cli.saved_task_config("block_stack", saved).scene == sc
+    assert eval_cli.run_env({**config, "env": saved}).scene == sc
     assert "physics" not in train.validate(train.build_parser().parse_args([]))
+    # a run recorded before a field existed gets the value that reproduces it
+    for field in ("target", "block_inertia_scaling", "finger_pad_dx"):
+        del saved["scene"][field]
+    old = cli.saved_task_config("block_stack", saved).scene
+    assert (old.target, old.block_inertia_scaling, old.finger_pad_dx) == ("tip", 1.0, 0.0)
+    chest = cli.saved_task_config("chest_push", {"episode_length": 50})
+    assert chest.chest_y_range == 0.15 and chest.scene.target == "tip"
+    assert envs_mjx.default_config("chest_push").chest_y_range == 0.0
 
 
 def test_out_and_resume_errors(capsys, tmp_path):
