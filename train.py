@@ -188,6 +188,8 @@ def resolve_out(args, config: dict) -> Path:
         except io.RunFileError as e:
             fail(str(e))
         cli.keep_recorded_impl(config, old, getattr(args, "physics_impl", "auto"))
+        if "env" in old:      # the task as the run recorded it (cli.make_env)
+            config["env"] = old["env"]
         old.get("run", {}).setdefault("presample", True)   # recorded since session 9, always on
         diff = sorted(k for k in set(old) | set(config)
                       if k not in _RESUMABLE and k not in ("env", "agent_config", "versions")

@@ -298,6 +298,8 @@ def main(argv=None, experiment: str = "uof") -> int:
             except io.RunFileError as e:
                 fail(str(e))
             cli.keep_recorded_impl(config, old, getattr(args, "physics_impl", "auto"))
+            if "env" in old:      # the task as the run recorded it (cli.make_env)
+                config["env"] = old["env"]
             diff = sorted(k for k in set(old) | set(config) if k not in _RESUMABLE
                           and k not in ("env", "versions")
                           and io.to_jsonable(old.get(k)) != io.to_jsonable(config.get(k)))
