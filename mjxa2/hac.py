@@ -16,7 +16,10 @@ H is the number of actions a level gets: the low level has H steps per subgoal, 
 [−⌈T / H⌉, 0] (Levy et al.). As in the thesis, demonstrated episodes propose
 the correct next subgoal (abstract demonstrations), for a fair comparison with UOF. Both levels
 are DDPG (twin critics, ε-Gaussian, constant ε = 0.2, σ = 0.05: HAC has no adaptive
-exploration); the low level's HER works within each subgoal segment, as UOF's.
+exploration); the low level learns as UOF's (:func:`mjxa2.uof.train_low`: hindsight goals
+within each subgoal segment, the authors' truncated copies by default) and acts with its target
+actor, as the authors' HAC (``agent/hierarchical_actor_critic.py``), whose high level acts with
+its online network.
 """
 
 from __future__ import annotations
@@ -61,7 +64,8 @@ def goal_bounds(env) -> tuple[jax.Array, jax.Array]:
 
 @dataclasses.dataclass(frozen=True)
 class HACConfig(uof.UOFConfig):
-    """HAC on the UOF epoch shape (the same schedule and replay settings), plus its horizon."""
+    """HAC on the UOF epoch shape (the same schedule, replay settings and low-level rules;
+    ``high_time_limit_terminal`` is UOF's only), plus its horizon."""
 
     horizon: int = 10
     """H: low-level steps a subgoal gets"""
@@ -118,20 +122,23 @@ def action_maps(env):
             lambda g: jnp.clip(2.0 * (g - lo) / (hi - lo) - 1.0, -1, 1))
 
 
-def make_rollout(task: uof.OptionTask, low, high, horizon: int):
+def make_rollout(task: uof.OptionTask, low, high, horizon: int, targets: bool = False):
     """``rollout(low_state, high_state, key, demo[E], steps, low_ex, high_ex, goal_at)``: E
     episodes of both HAC levels. The high level (conditioned on the final goal) proposes a
     subgoal at step 0, every H steps and when the last one is reached; demonstrated episodes
     propose the chain's next subgoal instead; a proposal is tested (no low-level noise) with
     probability λ. ``goal_at`` (E,) int or None: the chain position whose subtask's low-level
     goal each episode asks for (the chain cut there; −1: the end goal), re-read from the state
-    at every step as the authors' HAC tests do (its components track the current state)."""
+    at every step as the authors' HAC tests do (its components track the current state).
+    ``targets``: the low level acts with its target actor (the authors' HAC ``actor_target``;
+    their high level acts with its online ``optor``)."""
     env, H, G = task.env, horizon, task.env.goal_size
     to_goal, to_action = action_maps(env)
     reset, step = jax.vmap(env.reset), jax.vmap(env.step)
     option_goals, chain = jax.vmap(task.option_goals), jax.vmap(task.chain)
 
     def rollout(st_low, st_high, key, demo, T_, low_ex=None, high_ex=None, goal_at=None):
+        st_low = uof.acting(st_low) if targets else st_low
         k_reset, k_steps = jax.random.split(key)
         s0 = reset(jax.random.split(k_reset, demo.shape[0]))
         chains = chain(s0)
@@ -194,7 +201,7 @@ def make_evaluate(task: uof.OptionTask, low, high, cfg: HACConfig):
     the desired goal that of subtask k at reset (the chain cut there) — ``success_by_goal``
     (K,), ``success_all_goals``, ``low_success_by_goal``, ``low_success_all_goals``. A faulted
     test episode fails."""
-    rollout = make_rollout(task, low, high, cfg.horizon)
+    rollout = make_rollout(task, low, high, cfg.horizon, cfg.act_with_targets)
     n, K = cfg.test_episodes, uof.chain_length(task)
 
     def evaluate(low_state, high_state, key):
@@ -213,7 +220,7 @@ def make_train(task: uof.OptionTask, low, high, cfg: HACConfig):
     env, I = task.env, task.num_options
     T, E, H, G = env.episode_length, cfg.episodes, cfg.horizon, env.goal_size
     to_action = action_maps(env)[1]
-    rollout = make_rollout(task, low, high, H)
+    rollout = make_rollout(task, low, high, H, cfg.act_with_targets)
     evaluate = make_evaluate(task, low, high, cfg)
 
     def init(key, hp):

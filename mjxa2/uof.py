@@ -54,6 +54,7 @@ from mjxa2 import explore, replay  # noqa: E402
 from mjxa2.agents import giol  # noqa: E402
 
 MODES = ("parallel", "separate")
+LOW_HERS = ("truncated", "future")
 
 
 class OptionTask(NamedTuple):
@@ -134,7 +135,7 @@ class UOFConfig:
     sample_by: str = "rows"
     """low-level mini-batches uniform over option segments, then within one (one-step
     segments weigh as much as long ones); "transitions": uniform over the stored transitions,
-    as the authors' flat memory — on task 1 it learnt place slower (README, session 24)"""
+    as the authors' flat memory (on task 1 it learnt place slower: README, UOF task 1)"""
     test_episodes: int = 30
     """test episodes per evaluation (each of the two kinds)"""
     test_steps: int = 50
@@ -144,6 +145,22 @@ class UOFConfig:
     outcome (build ``high`` with goal size 0), each with its own buffer of ``buffer_capacity``
     transitions (memory grows with the outcomes: thesis Table 5.3) and its own 40 steps per
     cycle"""
+    low_her: str = "truncated"
+    """low-level hindsight relabelling (:func:`sample_low`): "truncated", the authors'
+    (``LowLevelHindsightReplayBuffer.modify_experiences``: a copy of the option segment cut at
+    a drawn step j, conditioned on the goal achieved there, its step j rewarded 0 and final);
+    "future": HER ``future`` within the segment, every relabelled step bootstrapped"""
+    low_goal_terminal: bool = True
+    """the low-level target stops at a transition that achieves its goal (the authors store
+    ``1 − sub_goal_done`` as the bootstrap mask); False: it bootstraps there too"""
+    high_time_limit_terminal: bool = True
+    """the high-level target does not bootstrap from the training episode's last step (the
+    authors store ``1 − time_done`` as the bootstrap mask); False: discount 1 at every step,
+    whose values settle at −1/(1 − γ) = −50 and so on any clip above it"""
+    act_with_targets: bool = True
+    """both levels act (training and tests) with their target networks, as the authors'
+    ``_select_action`` / ``_select_option`` (``actor_target`` / ``optor_target``); False: with
+    the online networks"""
 
 
 @struct.dataclass
@@ -157,12 +174,12 @@ class UOFParams:
       uniformly among the subtasks of its outcome's chain (thesis 5.3.2 lists a g_H+ per
       subtask, "the high-level policy may be asked to achieve" any; Algorithm 2: "Sample a
       high-level goal"), its demonstration ending at that subtask; 0: always the outcome's
-      end subtask (this project before session 17). The test ``success`` asks for the end
+      end subtask. The test ``success`` asks for the end
       subtask, ``success_all_goals`` for each subtask's in turn (:func:`make_evaluate`); the
       separated baseline (no goal input) and tasks without per-subtask goals always train on it.
     * ``trivial_rows`` (1/0): an option segment chosen where its goal already holds gets a
       low-level replay row for its one step (the authors' code, whose option loop runs at least
-      one step; this project before session 18 and since session 24); 0: no row, as Algorithm
+      one step); 0: no row, as Algorithm
       2 runs no low-level step "while" the goal is achieved (see :func:`store_low`).
     """
     eta: jax.Array
@@ -218,9 +235,11 @@ def cut_chains(chains: jax.Array, last: jax.Array) -> jax.Array:
                      chains[rows, last][:, None])
 
 
-def make_rollout(task: OptionTask, low, high, steps: int, separated: bool = False):
+def make_rollout(task: OptionTask, low, high, steps: int, separated: bool = False,
+                 targets: bool = False):
     """``rollout(low_state, high_state, key, demo[E], low_explore, high_eps, sample_goals,
-    goal_at)``: E episodes of ``steps`` steps with both levels (Algorithm 2's inner loops). A
+    goal_at)``: E episodes of ``steps`` steps with both levels (Algorithm 2's inner loops);
+    ``targets``: both levels act with their target networks (:func:`acting`). A
     new subtask is chosen at step 0 and whenever the current one's low-level goal is achieved:
     by the demonstration (the next subtask of the chain) where ``demo``, else ε-greedy by the
     high-level Q (``high_eps=None``: greedy). ``low_explore``: per-subtask exploration pytree
@@ -239,6 +258,8 @@ def make_rollout(task: OptionTask, low, high, steps: int, separated: bool = Fals
     def rollout(low_state, high_state, key, demo, low_explore=None, high_eps=None,
                 sample_goals=False, goal_at=None):
         E = demo.shape[0]
+        if targets:
+            low_state, high_state = acting(low_state), acting(high_state)
         k_reset, k_steps = jax.random.split(key)
         s0 = reset(jax.random.split(k_reset, E))
         chains, g_h, outcome = chain(s0), high_goal(s0), outcome_of(s0)
@@ -337,13 +358,76 @@ def store_low(low, low_state, buffer: replay.Buffer, out: dict, trivial_rows=Fal
     return low.observe(low_state, out["obs_all"], out["ag_all"], seen), buffer, faulted, length
 
 
+def _uniform_int(key, shape, low, high):
+    """Uniform integers in ``[low, high)`` with array-valued bounds (high > low)."""
+    u = jax.random.uniform(key, shape)
+    return jnp.minimum(low + jnp.floor(u * (high - low)).astype(jnp.int32), high - 1)
+
+
+def sample_low(buffer: replay.Buffer, key, cfg, compute_reward) -> replay.Transition:
+    """A low-level mini-batch of ``cfg.batch_size`` from the option-segment rows.
+
+    ``cfg.low_her == "truncated"`` (the authors' ``LowLevelHindsightReplayBuffer``): a
+    relabelled sample (probability 1 − 1/(1 + k), as :func:`mjxa2.replay.sample`) is a step t
+    of a copy of its segment cut at step j ≥ t, conditioned on the goal achieved by step j;
+    (t, j) is uniform over the pairs of the segment, as the flat memory holds one transition
+    per t ≤ j of each copy. Step j gets reward 0 and no bootstrap, an earlier step the reward
+    and bootstrap mask of its original goal (``modify_experiences``). The authors keep up to
+    k distinct goals per segment, so that their share of relabelled transitions is about
+    k(L+1)/2 against L originals; here it is the fixed 1 − 1/(1 + k). "future":
+    :func:`mjxa2.replay.sample` with ``future`` (goals from steps after t within the segment,
+    rewards recomputed). ``cfg.low_goal_terminal``: a transition whose reward under its goal
+    is 0 does not bootstrap (the authors' ``1 − sub_goal_done``).
+    """
+    if cfg.low_her not in LOW_HERS:
+        raise ValueError(f"unknown low_her {cfg.low_her!r}; valid: {', '.join(LOW_HERS)}")
+    n = cfg.batch_size
+    if cfg.low_her == "future":
+        b = replay.sample(buffer, key, n, compute_reward, "future", cfg.her_k, cfg.sample_by)
+        if cfg.low_goal_terminal:
+            b = b.replace(discount=b.discount * (b.reward != 0).astype(jnp.float32))
+        return b
+    k_row, k_t, k_her, k_pair = jax.random.split(key, 4)
+    if cfg.sample_by == "rows":
+        slot, start, end, goal = replay.sample_rows(buffer, k_row, n)
+        t = _uniform_int(k_t, (n,), start, end)
+    else:
+        slot, start, end, goal, t = replay.sample_transitions(buffer, k_row, n)
+    L = jnp.maximum(end - start, 1)
+    m = _uniform_int(k_pair, (n,), 0, L * (L + 1) // 2)      # pair index: j(j+1)/2 + t
+    j = jnp.floor((jnp.sqrt(8.0 * m + 1.0) - 1.0) / 2.0).astype(jnp.int32)
+    j = jnp.where((j + 1) * (j + 2) // 2 <= m, j + 1, j)    # float rounding
+    j = jnp.where(j * (j + 1) // 2 > m, j - 1, j)
+    relabel = jax.random.uniform(k_her, (n,)) < 1.0 - 1.0 / (1.0 + cfg.her_k)
+    t = jnp.where(relabel, start + m - j * (j + 1) // 2, t)
+    j = start + j
+    r = compute_reward(buffer.achieved_goal[slot, t + 1], goal)   # under the original goal
+    done = (r == 0) if cfg.low_goal_terminal else jnp.zeros(n, bool)
+    done = done | (buffer.terminal[slot] & (t == buffer.length[slot] - 1))
+    cut = relabel & (t == j)
+    return replay.Transition(
+        obs=buffer.obs[slot, t], action=buffer.action[slot, t],
+        reward=jnp.where(cut, 0.0, r).astype(jnp.float32), next_obs=buffer.obs[slot, t + 1],
+        goal=jnp.where(relabel[:, None], buffer.achieved_goal[slot, j + 1], goal),
+        discount=1.0 - (cut | done).astype(jnp.float32))
+
+
+def acting(state):
+    """The agent state whose online networks are replaced by its targets (DDPG's actor,
+    GIOL's heads), for acting as the authors' code does; other states unchanged."""
+    if hasattr(state, "target_actor"):
+        return state.replace(actor=state.target_actor)
+    if hasattr(state, "target_params"):
+        return state.replace(params=state.target_params)
+    return state
+
+
 def train_low(low, low_state, buffer: replay.Buffer, key, cfg, compute_reward, enabled=True):
-    """``cfg.low_updates`` HER (``future``, within segments) gradient steps; the state is kept
+    """``cfg.low_updates`` gradient steps on :func:`sample_low` mini-batches; the state is kept
     where ``enabled`` is off or the buffer has no row yet. Returns ``(low_state, losses)``."""
     def one(s, k):
         k1, k2 = jax.random.split(k)
-        batch = replay.sample(buffer, k1, cfg.batch_size, compute_reward, "future", cfg.her_k,
-                              cfg.sample_by)
+        batch = sample_low(buffer, k1, cfg, compute_reward)
         s, m = low.update(s, batch, k2)
         return s, m["loss"]
     new, loss = jax.lax.scan(one, low_state, jax.random.split(key, cfg.low_updates))
@@ -401,9 +485,11 @@ def make_evaluate(task: OptionTask, low, high, cfg: UOFConfig):
     authors run ``test_episodes`` per goal), greedy for ``success_by_goal`` (K,) and its mean
     ``success_all_goals``, on the chain cut at k for ``low_success_by_goal`` and
     ``low_success_all_goals``. ``success`` / ``low_success`` ask for the end subtask only, the
-    stricter tests."""
+    stricter tests. ``q_s0_end`` (I,): the acting high-level Q(s0, g_H, ·) at the reset states
+    of the greedy end-goal tests, averaged over them (universal high level only)."""
     n, I = cfg.test_episodes, task.num_options
-    test_rollout = make_rollout(task, low, high, cfg.test_steps, cfg.separated)
+    test_rollout = make_rollout(task, low, high, cfg.test_steps, cfg.separated,
+                                cfg.act_with_targets)
     every_goal = task.subtask_high_goal is not None and not cfg.separated
     K = chain_length(task) if every_goal else 0
 
@@ -413,10 +499,15 @@ def make_evaluate(task: OptionTask, low, high, cfg: UOFConfig):
         ok = ~jnp.any(out["fault"], 1)                  # a faulted test episode fails
         chain_out, high_out = (jax.tree.map(lambda x: x[part], out)
                                for part in (slice(0, n), slice(n, 2 * n)))
+        q = {}
+        if not cfg.separated and hasattr(high, "q_values"):
+            hs = acting(high_state) if cfg.act_with_targets else high_state
+            q["q_s0_end"] = jnp.mean(high.q_values(hs, high_out["obs"][:, 0],
+                                                   high_out["high_goal"]), 0)
         return {"subtask_success": option_success(chain_out, I),
                 "actions_per_subtask": actions_per_subtask(high_out, ok[n:2 * n]),
                 "first_choice": jnp.mean(jax.nn.one_hot(high_out["option"][:, 0], I), 0),
-                **eval_scores(out["high_success"] & ok, n, K, m)}
+                **q, **eval_scores(out["high_success"] & ok, n, K, m)}
 
     return evaluate
 
@@ -428,7 +519,7 @@ def make_train(task: OptionTask, low, high, cfg: UOFConfig):
     T, E = env.episode_length, cfg.episodes
     sep, O = cfg.separated, (task.num_outcomes if cfg.separated else 1)
     can_sample = task.subtask_high_goal is not None and not sep
-    train_rollout = make_rollout(task, low, high, T, sep)
+    train_rollout = make_rollout(task, low, high, T, sep, cfg.act_with_targets)
     evaluate = make_evaluate(task, low, high, cfg)
     cap = cfg.buffer_capacity                 # transitions per high-level buffer
     G_H = 0 if sep else I                     # high-level goal input
@@ -463,9 +554,12 @@ def make_train(task: OptionTask, low, high, cfg: UOFConfig):
                                                            st.hp.trivial_rows > 0.5)
         g_h = jnp.broadcast_to(out["high_goal"][:, None], (E, T, I))[..., :G_H]
         flat = lambda x: x.reshape(E * T, *x.shape[2:])
+        # the time limit ends the bootstrap (the authors' ``1 − time_done``) or not
+        last = jnp.arange(T) == T - 1
+        discount = jnp.broadcast_to(1.0 - (last & cfg.high_time_limit_terminal), (E, T))
         tr = giol.HighTransition(flat(out["obs"]), flat(g_h), flat(out["option"]),
                                  flat(out["r_h"]), flat(out["achieved"].astype(jnp.float32)),
-                                 flat(out["next_obs"]), jnp.ones(E * T))
+                                 flat(out["next_obs"]), flat(discount.astype(jnp.float32)))
         ok = jnp.broadcast_to(~faulted[:, None], (E, T))
         if sep:   # each outcome's transitions go to its own buffer and normaliser
             mine = ok[None] & (out["outcome"][None, :, None] == jnp.arange(O)[:, None, None])

@@ -7,11 +7,14 @@ transition ``(s, g_H, a_H, r_H, b, s')`` is used, whether or not the option term
 value upon arrival (Eq. 5.4), with the min of the twin target networks for ``q̃⁻``:
 
     ũ = (1 − b) q̃⁻(s', g_H, a_H) + b max_a' q̃⁻(s', g_H, a')
-    y = clip(r_H + γ d ũ, −T, 0)                                  (Eq. 5.5, target clipped)
+    y = clip(r_H + γ d ũ, −50, 0)                                 (Eq. 5.5, target clipped)
+
+``d`` is the transition's bootstrap mask: 0 at the training episode's time limit in the UOF loop
+(the authors' ``1 − time_done``, :class:`mjxa2.uof.UOFConfig`), 1 elsewhere.
 
 smooth-L1 loss of both heads, Adam 1e-3, Polyak τ 0.1 after every gradient step; ε-greedy
-decayed per episode (1.0 → 0.02 over 30000 episodes; the notes give only the end points,
-the decay here is linear).
+decayed exponentially per episode from 1.0 towards 0.02 with β_ε = 30000 episodes (the
+authors' ``ExpDecayGreedy``). The UOF loop acts with the target heads (``optor_target``).
 """
 
 from __future__ import annotations
@@ -42,7 +45,7 @@ class GIOLConfig:
     tau: float = 0.1
     """Polyak rate of the target heads"""
     value_clip: tuple[float, float] = (-50.0, 0.0)
-    """target range [−T, 0]: T is the high-level horizon (the notes: −T / −50)"""
+    """target range (the authors' ``HIGH_LEVEL_CLIP_VALUE`` = −50, config/config_uof.py)"""
     epsilon_start: float = 1.0
     """ε of the first episode"""
     epsilon_end: float = 0.02
@@ -142,7 +145,7 @@ def make_giol(obs_size: int, goal_size: int, num_options: int,
 
     def epsilon(episodes: jax.Array) -> jax.Array:
         """Episode-wise exponential decay, ε = ε_end + (ε_start − ε_end)·exp(−k / β_ε) after k
-        episodes (thesis 5.4.1). Before session 24 it was linear to ε_end over β_ε episodes."""
+        episodes (thesis 5.4.1)."""
         decay = jnp.exp(-jnp.asarray(episodes, jnp.float32) / config.epsilon_episodes)
         return config.epsilon_end + (config.epsilon_start - config.epsilon_end) * decay
 
