@@ -1,27 +1,31 @@
-"""``python train.py uof [options]``: UOF on the stacking suite (thesis ch. 5, Algorithm 2);
-``python train.py hac [options]``: the HAC baseline on the same tasks (Fig. 5.8; two DDPG
-levels, the high one proposing continuous subgoals every ``--horizon`` steps).
+"""``python train.py uof``: train the universal option framework (UOF, thesis ch. 5,
+Algorithm 2) on a stacking task; ``python train.py hac``: the HAC baseline on the same tasks
+(thesis 5.4.3, Fig. 5.8: two DDPG levels, the high one proposing a continuous subgoal every
+``--horizon`` steps).
 
-Seeds × a grid of demonstration proportions η (``--grid demo=0,0.25,...``), AE on/off
-(``--grid ae=1,0``) and the two rules below (``--grid sample=1,0``, ``--grid trivial=0,1``) run
-as one vmapped program. ``--mode separate`` pre-trains the universal
-option alone on demonstrations for ``--pretrain-epochs`` (thesis: 300), then trains the high
-level on the frozen option (``--epochs`` ≤ ``--pretrain-epochs`` runs the pre-training only, and
-``--resume`` with more epochs carries on); ``parallel`` trains both from scratch. Each training
-episode's high-level goal is that of a subtask drawn among its outcome's chain (thesis Algorithm
-2; ``--final-goal-only`` or ``sample=0``: the end subtask's, as before session 17); tests ask
-for the end subtask and, as the authors' code, for every subtask's goal in turn. An option
-chosen where its goal already holds runs one step, which gets a low-level replay row (the
-authors' code; ``--no-trivial-segments`` or ``trivial=0``: none, Algorithm 2's "while", the
-default of sessions 18–23); low-level mini-batches are uniform over option segments
-(``--sample-by transitions``: over the stored transitions, the authors' flat memory, which
-learnt place slower on task 1 — README, session 24).
-Writes ``config.json``, ``metrics.jsonl`` and a checkpoint into ``--out``; ``--resume``
-continues. Bad input exits with code 2 and one line, before any compilation.
+UOF learns a universal option (DDPG, low level) and a goal-conditioned high-level Q over the
+subtasks (GIOL, Eq. 5.4-5.5), from scratch (``--mode parallel``) or with the option pre-trained
+on abstract demonstrations first (``--mode separate``, ``--pretrain-epochs``). A proportion
+``--demo`` (η) of the training episodes follows the demonstrated chain of subtasks. Each
+training episode asks for the high-level goal of a subtask drawn from its chain
+(``--final-goal-only``: the end subtask's). Tests ask for the end goal and, as the authors'
+code, for every subtask's goal in turn.
 
-Settings (thesis 5.4.1; original-code-notes.md): both levels Adam 1e-3, batch 128, γ 0.98,
-Polyak τ 0.1, 40 steps per cycle; low-level targets clipped to [−25, 0], high-level to [−T, 0];
-τ_S = 0.3 as in chapter 4 (the thesis; the authors' UOF code used 0.05).
+Values and targets follow the authors' code (thesis 5.4.1, original-code-notes.md): both levels
+Adam 1e-3, batch 128, γ 0.98, Polyak τ 0.1, 40 steps per cycle, and they act with their target
+networks (``--act-online``: the online ones). High level: targets clipped to [−50, 0]
+(``--high-clip``), no bootstrap from the training episode's last step
+(``--high-time-limit-bootstrap``: bootstrap there). Low level: targets clipped to
+[−T, 0], T the training episode length (``--low-clip``), no bootstrap where the subgoal is
+reached (``--low-goal-bootstrap``), hindsight goals as truncated copies of each option segment
+(``--low-her future``: HER future within the segment). τ_S is 0.3 as in chapter 4 (the
+authors' UOF code: 0.05).
+
+Seeds and a grid of η (``--grid demo=0,0.25,...``), adaptive exploration (``--grid ae=1,0``),
+the goal rule (``--grid sample=1,0``) and the one-step-segment rule (``--grid trivial=1,0``,
+``--no-trivial-segments``) run as one vmapped program. Writes ``config.json``,
+``metrics.jsonl`` and checkpoints into ``--out``; ``--resume`` continues a run. Bad input
+exits with code 2 and one line, before any compilation.
 """
 
 from __future__ import annotations
@@ -76,6 +80,24 @@ def build_parser(experiment: str = "uof"):
                    help="UOF: low-level mini-batches uniform over option segments (rows) or "
                         "over stored transitions (transitions: the authors' flat memory, which "
                         "learnt place slower)")
+    p.add_argument("--high-clip", default=None, metavar="V|T",
+                   help="UOF: high-level targets clipped to [−V, 0] (default 50, the authors'; "
+                        "T: the training episode length)")
+    p.add_argument("--low-clip", default="T", metavar="V|T",
+                   help="low-level targets clipped to [−V, 0] (default T, the training episode "
+                        "length, the authors')")
+    p.add_argument("--high-time-limit-bootstrap", action="store_true",
+                   help="UOF: bootstrap the high-level target at the training episode's last "
+                        "step too (the default treats the time limit as terminal, the authors')")
+    p.add_argument("--low-goal-bootstrap", action="store_true",
+                   help="bootstrap the low-level target where its goal is reached too (the "
+                        "default ends it there, the authors')")
+    p.add_argument("--low-her", default="truncated",
+                   help="low-level hindsight goals: truncated (copies of the option segment cut "
+                        "at the relabelled step, the authors') | future (within the segment)")
+    p.add_argument("--act-online", action="store_true",
+                   help="act with the online networks (the default acts with the target "
+                        "networks, the authors')")
     p.add_argument("--tau-s", type=float, default=0.3, help="success-rate Polyak rate τ_S ∈ (0, 1]")
     p.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
                    help="sweep demo (η), ae (1/0), sample (1/0: --final-goal-only) or trivial "
@@ -124,11 +146,28 @@ def _grid(specs):
     return grid
 
 
+def _clip(flag: str, value):
+    """``T`` or a positive number (the clip's magnitude) from a clip flag's text."""
+    if value == "T":
+        return "T"
+    try:
+        v = float(value)
+    except ValueError:
+        v = float("nan")
+    if not v > 0 or v == float("inf"):
+        fail(f"bad {flag} {value!r}: use T (the training episode length) or a number > 0")
+    return v
+
+
 def validate(args, experiment: str = "uof") -> dict:
     from mjxa2 import replay, uof
     task = task_name(args.task)
     if task is None:
         fail(f"unknown task {args.task!r}; valid: {VALID_TASKS}")
+    if args.low_her not in uof.LOW_HERS:
+        fail(f"unknown --low-her {args.low_her!r}; valid: {', '.join(uof.LOW_HERS)}")
+    low_clip = _clip("--low-clip", args.low_clip)
+    high_clip = _clip("--high-clip", "50" if args.high_clip is None else args.high_clip)
     if args.sample_by not in replay.SAMPLINGS:
         fail(f"unknown --sample-by {args.sample_by!r}; valid: {', '.join(replay.SAMPLINGS)}")
     if args.mode not in uof.MODES:
@@ -164,6 +203,9 @@ def validate(args, experiment: str = "uof") -> dict:
             fail("hac has no adaptive exploration to switch (constant ε-Gaussian); drop ae")
         if args.horizon < 1:
             fail(f"--horizon must be >= 1, got {args.horizon}")
+        if args.high_clip is not None or args.high_time_limit_bootstrap:
+            fail("hac's high level has its own clip −⌈T/H⌉ and bootstrap; drop --high-clip / "
+                 "--high-time-limit-bootstrap")
         if (any("sample" in b or "trivial" in b for b in (grid, *also)) or args.final_goal_only
                 or args.no_trivial_segments or args.sample_by != "rows"):
             fail("hac has no option segments or sampled high-level goals; drop "
@@ -178,9 +220,13 @@ def validate(args, experiment: str = "uof") -> dict:
     members = [dict(m, **{k: bool(m[k]) for k in SWITCHES if k in m})
                for m in sweep.members(list(range(args.seed_start, args.seed_start + args.seeds)),
                                          grid, base, also)]
-    extra = {"horizon": args.horizon} if experiment == "hac" else {}
+    extra = {"horizon": args.horizon} if experiment == "hac" else {"high_clip": high_clip}
+    rules = {"low_her": args.low_her, "low_goal_terminal": not args.low_goal_bootstrap,
+             "act_with_targets": not args.act_online}
+    if experiment == "uof":
+        rules["high_time_limit_terminal"] = not args.high_time_limit_bootstrap
     return {"experiment": experiment, "task": task, "mode": args.mode, "high": args.high,
-            **extra, "epochs": epochs,
+            **extra, "low_clip": low_clip, "epochs": epochs,
             "pretrain_epochs": args.pretrain_epochs if args.mode == "separate" else None,
             "tau_s": args.tau_s, "grid": grid, **({"also": also} if also else {}),
             "members": members,
@@ -189,7 +235,7 @@ def validate(args, experiment: str = "uof") -> dict:
                     "batch_size": 128, "buffer_capacity": int(args.buffer), "her_k": 4,
                     "test_episodes": args.test_episodes,
                     "separated": args.high == "separated",
-                    **({"sample_by": args.sample_by} if experiment == "uof" else {})},
+                    **({"sample_by": args.sample_by} if experiment == "uof" else {}), **rules},
             "checkpoint_every": args.checkpoint_every,
             **({"physics": physics} if physics else {})}
 
@@ -203,8 +249,8 @@ def member_params(config: dict, phase: int):
     import jax.numpy as jnp
 
     from mjxa2 import uof
-    # configs written before the rules were per member: the goal rule in "run" (absent before
-    # session 17: the end goal only); their trivial-row rule is not recorded (the session-19 one)
+    # configs without per-member rules: the goal rule in "run" (absent: the end goal only);
+    # their trivial-row rule is not recorded (read as no rows)
     legacy = config["run"].get("sample_goals", False)
     hps = [uof.params(eta=m["demo"], tau_s=config["tau_s"], adaptive=m["ae"],
                       mode=config["mode"], phase=phase, sample_goals=m.get("sample", legacy),
@@ -220,20 +266,29 @@ def build(config: dict, env):
     from mjxa2.agents import ddpg, giol
 
     task = uof.option_task(env)
+    T = float(env.episode_length)
+    clip = lambda v: (-(T if v == "T" else float(v)), 0.0)
+    run = dict(config["run"])
+    # configs without these keys ran the rules that preceded them
+    for k, v in (("low_her", "future"), ("low_goal_terminal", False),
+                 ("act_with_targets", False), ("high_time_limit_terminal", False)):
+        run.setdefault(k, v)
+    if config["experiment"] == "hac":
+        run.pop("high_time_limit_terminal")
     low = ddpg.make_ddpg(env.obs_size, env.goal_size, env.action_size,
-                         ddpg.DDPGConfig(tau=0.1, value_clip=(-25.0, 0.0)))
+                         ddpg.DDPGConfig(tau=0.1, value_clip=clip(config.get("low_clip", 25.0))))
     if config["experiment"] == "hac":
         from mjxa2 import hac
         H = config["horizon"]
         high = ddpg.make_ddpg(env.obs_size, env.goal_size, env.goal_size,
                               ddpg.DDPGConfig(tau=0.1, value_clip=(-float(-(-env.episode_length // H)), 0.0)))
-        cfg = hac.HACConfig(horizon=H, **config["run"], test_steps=env.config.test_episode_length)
+        cfg = hac.HACConfig(horizon=H, **run, test_steps=env.config.test_episode_length)
         return task, low, high, cfg, hac.vmapped
     high = giol.make_giol(env.obs_size, 0 if cfg_sep(config) else task.num_options,
                           task.num_options,
-                          giol.GIOLConfig(value_clip=(-float(env.episode_length), 0.0)))
-    run = {k: v for k, v in config["run"].items() if k != "sample_goals"}   # now per member
-    run.setdefault("sample_by", "rows")          # configs before session 24: rows, as now
+                          giol.GIOLConfig(value_clip=clip(config.get("high_clip", "T"))))
+    run.pop("sample_goals", None)                # a member parameter
+    run.setdefault("sample_by", "rows")          # configs without it: rows
     cfg = uof.UOFConfig(**run, test_steps=env.config.test_episode_length)
     return task, low, high, cfg, uof.vmapped
 
