@@ -387,3 +387,170 @@ def test_place_probe_physics_settings_round_trip_and_reject_bad_ones():
     with pytest.raises(SystemExit) as e:                      # before anything compiles
         main(["--settings", "default,6:2"])
     assert e.value.code == 2
+
+
+# ---- the authors' value rules (UOF-paper-code, agent/universal_option_framework.py) -------
+def _two_segment_buffer(E=4, T=8, achieved_goal_at_end=False):
+    """E episodes of T steps, option segments [0, 3) and [3, 8); the achieved goal at state t
+    is t. A segment's goal is its end (reached at its last step) or −1 − its start (never)."""
+    ag = jnp.broadcast_to(jnp.arange(T + 1, dtype=jnp.float32)[None, :, None], (E, T + 1, 1))
+    start = jnp.broadcast_to(jnp.array([0, 3] + [T] * (T - 2), jnp.int32), (E, T))
+    end = jnp.broadcast_to(jnp.array([3, T] + [T] * (T - 2), jnp.int32), (E, T))
+    goal = (end if achieved_goal_at_end else -1 - start).astype(jnp.float32)[..., None]
+    ep = replay.Episodes(obs=ag, achieved_goal=ag, action=jnp.zeros((E, T), jnp.int32),
+                         length=jnp.full(E, T, jnp.int32), terminal=jnp.zeros(E, bool),
+                         row_start=start, row_end=end, row_goal=goal,
+                         n_rows=jnp.full(E, 2, jnp.int32))
+    return replay.insert(replay.init(E * T, T, 1, 1, T), ep)
+
+
+_reward = lambda a, g: -jnp.any(a != g, -1).astype(jnp.float32)
+
+
+def test_truncated_low_level_her_ends_the_relabelled_copy_at_its_goal():
+    """The authors' low-level HER (``LowLevelHindsightReplayBuffer.modify_experiences``): a
+    copy of the segment cut at step j, conditioned on the goal achieved there; step j is
+    rewarded 0 and final, earlier steps keep their reward (−1) and bootstrap. (t, j) is uniform
+    over the pairs t ≤ j of the segment. HER ``future`` (the rule before) bootstraps every
+    relabelled step, so its cut steps have discount 1."""
+    buf = _two_segment_buffer()
+    cfg = uof.UOFConfig(batch_size=16384)
+    b = jax.jit(lambda k: uof.sample_low(buf, k, cfg, _reward))(jax.random.PRNGKey(3))
+    t, g, r, d = (np.asarray(x).ravel() for x in (b.obs, b.goal, b.reward, b.discount))
+    t, g = t.astype(int), g.astype(int)
+    end = np.where(t < 3, 3, 8)
+    rel = g >= 0
+    assert 0.77 < rel.mean() < 0.83                               # k = 4
+    assert ((t[rel] + 1 <= g[rel]) & (g[rel] <= end[rel])).all()  # within the segment, j ≥ t
+    cut = rel & (g == t + 1)
+    assert (r[cut] == 0).all() and (d[cut] == 0).all()
+    assert (r[~cut] == -1).all() and (d[~cut] == 1).all()
+    long = rel & (t >= 3)                                         # L = 5: 15 pairs, 5 cut
+    assert abs(cut[long].mean() - 1 / 3) < 0.03
+    pairs = np.bincount((t[long] - 3) * 5 + g[long] - 4, minlength=25)
+    assert (pairs.reshape(5, 5)[np.tril_indices(5, -1)] == 0).all()
+    assert abs(pairs[pairs > 0].std() / pairs[pairs > 0].mean()) < 0.1   # uniform over pairs
+    old = uof.sample_low(buf, jax.random.PRNGKey(3), dataclasses.replace(
+        cfg, low_her="future", low_goal_terminal=False), _reward)
+    assert (np.asarray(old.discount) == 1).all() and (np.asarray(old.reward) == 0).any()
+    with pytest.raises(ValueError, match="valid: truncated, future"):
+        uof.sample_low(buf, jax.random.PRNGKey(3), dataclasses.replace(cfg, low_her="x"),
+                       _reward)
+
+
+@pytest.mark.parametrize("her", ["truncated", "future"])
+def test_reaching_the_low_level_goal_ends_the_target(her):
+    """The authors store ``1 − sub_goal_done`` as the low-level bootstrap mask: the step that
+    reaches the segment's goal does not bootstrap; ``low_goal_terminal=False`` (the rule
+    before) bootstraps the original transition."""
+    buf = _two_segment_buffer(achieved_goal_at_end=True)
+    cfg = uof.UOFConfig(batch_size=4096, low_her=her)
+    for terminal in (True, False):
+        b = uof.sample_low(buf, jax.random.PRNGKey(4),
+                           dataclasses.replace(cfg, low_goal_terminal=terminal), _reward)
+        t, g, r, d = (np.asarray(x).ravel() for x in (b.obs, b.goal, b.reward, b.discount))
+        reached = (r == 0) & (g == np.where(t < 3, 3, 8)) & (g == t + 1)
+        assert reached.sum() > 100
+        if terminal:
+            assert (d[reached] == 0).all()
+        elif her == "future":
+            assert (d[reached] == 1).all()
+        else:   # the originals bootstrap; a relabelled copy cut there is final all the same
+            assert 0.1 < (d[reached] == 1).mean() < 0.9
+        assert (d[r != 0] == 1).all()
+
+
+def test_the_time_limit_ends_the_high_level_target():
+    """The authors store ``1 − time_done`` as the high-level bootstrap mask: each training
+    episode's last step does not bootstrap; ``high_time_limit_terminal=False`` (the rule
+    before) stores discount 1 everywhere."""
+    env, task, low, high = _setup(None)
+    T, E = env.episode_length, 4
+    for terminal in (True, False):
+        cfg = uof.UOFConfig(cycles=1, episodes=E, low_updates=1, high_updates=1, batch_size=8,
+                            buffer_capacity=200, test_episodes=2, test_steps=4,
+                            high_time_limit_terminal=terminal)
+        init, epoch = uof.make_train(task, low, high, cfg)
+        st, _ = jax.jit(epoch)(init(jax.random.PRNGKey(0), uof.params(eta=0.5)))
+        d = np.asarray(st.high_buffer.data.discount[:E * T]).reshape(E, T)
+        assert (d[:, :-1] == 1).all() and (d[:, -1] == (0 if terminal else 1)).all()
+
+
+def test_both_levels_act_with_their_target_networks():
+    """The authors' ``_select_action`` / ``_select_option`` use ``actor_target`` /
+    ``optor_target``, in training and in tests; ``targets=False`` acts with the online nets."""
+    env, task, low, high = _setup(None)
+    ls, hs = low.init(jax.random.PRNGKey(0)), high.init(jax.random.PRNGKey(1))
+    ls = ls.replace(target_actor=low.init(jax.random.PRNGKey(5)).actor)
+    hs = hs.replace(target_params=high.init(jax.random.PRNGKey(6)).params)
+    demo = jnp.zeros(64, bool)
+    for targets in (True, False):
+        out = uof.make_rollout(task, low, high, 3, targets=targets)(
+            ls, hs, jax.random.PRNGKey(2), demo)             # greedy at both levels
+        obs, g_h = out["obs"][:, 0], out["high_goal"]
+        l_, h_ = (uof.acting(ls), uof.acting(hs)) if targets else (ls, hs)
+        np.testing.assert_array_equal(out["option"][:, 0], high.act(h_, obs, g_h, None))
+        a = low.act(l_, obs, out["goal"][:, 0], None)
+        np.testing.assert_allclose(out["action"][:, 0], a, rtol=1e-6, atol=1e-6)
+        other = low.act(ls if targets else uof.acting(ls), obs, out["goal"][:, 0], None)
+        assert not np.allclose(out["action"][:, 0], other, atol=1e-3)
+    assert uof.acting(None) is None
+
+
+def test_evaluation_reports_the_high_level_values_at_the_reset_states():
+    """``q_s0_end``: the acting high-level Q(s0, g_H, ·) of the greedy end-goal tests; with
+    constant target heads (every weight 0, the last biases set) it is those constants."""
+    env, task, low, high = _setup(None)
+    ls, hs = low.init(jax.random.PRNGKey(0)), high.init(jax.random.PRNGKey(1))
+    const = jax.tree.map(jnp.zeros_like, hs.target_params)
+    const["params"]["Dense_2"]["bias"] = jnp.array([[-3.0, -7.0], [-4.0, -6.0]])
+    cfg = uof.UOFConfig(test_episodes=4, test_steps=4)
+    m = uof.make_evaluate(task, low, high, cfg)(ls, hs.replace(target_params=const),
+                                                jax.random.PRNGKey(2))
+    np.testing.assert_allclose(m["q_s0_end"], [-4.0, -7.0])       # min of the twins
+    online = uof.make_evaluate(task, low, high, dataclasses.replace(cfg, act_with_targets=False))
+    m = online(ls, hs.replace(target_params=const), jax.random.PRNGKey(2))
+    assert not np.allclose(m["q_s0_end"], [-4.0, -7.0])
+
+
+def test_uof_cli_value_rules_default_to_the_authors_and_old_configs_keep_theirs(capsys):
+    """Clips: high −50 (``HIGH_LEVEL_CLIP_VALUE``), low −T (``-self.training_time_steps``; 40
+    on task 4, where a fixed −25 clipped before); a config written without the rule keys
+    builds the rules it ran with (high −T, low −25, HER future, bootstrap at goals and the time
+    limit, online nets). Bad values exit with code 2 and one line."""
+    from mjxa2 import cli, cli_uof
+
+    config = cli_uof.validate(cli_uof.build_parser().parse_args(["--task", "4"]))
+    env = cli.make_env(config)
+    _, low, high, cfg, _ = cli_uof.build(config, env)
+    assert env.episode_length == 40
+    assert low.config.value_clip == (-40.0, 0.0) and high.config.value_clip == (-50.0, 0.0)
+    assert (cfg.low_her, cfg.low_goal_terminal, cfg.high_time_limit_terminal,
+            cfg.act_with_targets) == ("truncated", True, True, True)
+    old = dict(config, run={k: v for k, v in config["run"].items() if k not in (
+        "low_her", "low_goal_terminal", "high_time_limit_terminal", "act_with_targets")})
+    del old["high_clip"], old["low_clip"]
+    _, low, high, cfg, _ = cli_uof.build(old, env)
+    assert low.config.value_clip == (-25.0, 0.0) and high.config.value_clip == (-40.0, 0.0)
+    assert (cfg.low_her, cfg.low_goal_terminal, cfg.high_time_limit_terminal,
+            cfg.act_with_targets) == ("future", False, False, False)
+    flags = ["--task", "4", "--high-clip", "T", "--low-clip", "25", "--low-her", "future",
+             "--low-goal-bootstrap", "--high-time-limit-bootstrap", "--act-online"]
+    _, low, high, cfg, _ = cli_uof.build(
+        cli_uof.validate(cli_uof.build_parser().parse_args(flags)), env)
+    assert low.config.value_clip == (-25.0, 0.0) and high.config.value_clip == (-40.0, 0.0)
+    assert (cfg.low_her, cfg.low_goal_terminal, cfg.high_time_limit_terminal,
+            cfg.act_with_targets) == ("future", False, False, False)
+    hac = cli_uof.validate(cli_uof.build_parser("hac").parse_args(["--low-her", "future"]), "hac")
+    assert "high_time_limit_terminal" not in hac["run"] and hac["run"]["low_her"] == "future"
+    for argv, match in ((["--low-her", "episode"], "valid: truncated, future"),
+                        (["--high-clip", "0"], "use T (the training episode length)"),
+                        (["--low-clip", "x"], "use T (the training episode length)")):
+        with pytest.raises(SystemExit) as e:
+            cli_uof.validate(cli_uof.build_parser().parse_args(argv))
+        assert e.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and match in err[0], err
+    with pytest.raises(SystemExit) as e:
+        cli_uof.validate(cli_uof.build_parser("hac").parse_args(["--high-clip", "50"]), "hac")
+    assert e.value.code == 2
