@@ -445,9 +445,9 @@ def test_reaching_the_low_level_goal_ends_the_target(her):
     before) bootstraps the original transition."""
     buf = _two_segment_buffer(achieved_goal_at_end=True)
     cfg = uof.UOFConfig(batch_size=4096, low_her=her)
-    for terminal in (True, False):
-        b = uof.sample_low(buf, jax.random.PRNGKey(4),
-                           dataclasses.replace(cfg, low_goal_terminal=terminal), _reward)
+    for terminal in (True, False):   # the default first
+        b = uof.sample_low(buf, jax.random.PRNGKey(4), cfg if terminal else
+                           dataclasses.replace(cfg, low_goal_terminal=False), _reward)
         t, g, r, d = (np.asarray(x).ravel() for x in (b.obs, b.goal, b.reward, b.discount))
         reached = (r == 0) & (g == np.where(t < 3, 3, 8)) & (g == t + 1)
         assert reached.sum() > 100
@@ -466,10 +466,10 @@ def test_the_time_limit_ends_the_high_level_target():
     before) stores discount 1 everywhere."""
     env, task, low, high = _setup(None)
     T, E = env.episode_length, 4
-    for terminal in (True, False):
-        cfg = uof.UOFConfig(cycles=1, episodes=E, low_updates=1, high_updates=1, batch_size=8,
-                            buffer_capacity=200, test_episodes=2, test_steps=4,
-                            high_time_limit_terminal=terminal)
+    cfg = uof.UOFConfig(cycles=1, episodes=E, low_updates=1, high_updates=1, batch_size=8,
+                        buffer_capacity=200, test_episodes=2, test_steps=4)
+    for terminal in (True, False):   # the default first
+        cfg = cfg if terminal else dataclasses.replace(cfg, high_time_limit_terminal=False)
         init, epoch = uof.make_train(task, low, high, cfg)
         st, _ = jax.jit(epoch)(init(jax.random.PRNGKey(0), uof.params(eta=0.5)))
         d = np.asarray(st.high_buffer.data.discount[:E * T]).reshape(E, T)
@@ -484,6 +484,7 @@ def test_both_levels_act_with_their_target_networks():
     ls = ls.replace(target_actor=low.init(jax.random.PRNGKey(5)).actor)
     hs = hs.replace(target_params=high.init(jax.random.PRNGKey(6)).params)
     demo = jnp.zeros(64, bool)
+    assert uof.UOFConfig().act_with_targets      # what the loop's rollouts pass as ``targets``
     for targets in (True, False):
         out = uof.make_rollout(task, low, high, 3, targets=targets)(
             ls, hs, jax.random.PRNGKey(2), demo)             # greedy at both levels
