@@ -555,3 +555,19 @@ def test_uof_cli_value_rules_default_to_the_authors_and_old_configs_keep_theirs(
     with pytest.raises(SystemExit) as e:
         cli_uof.validate(cli_uof.build_parser("hac").parse_args(["--high-clip", "50"]), "hac")
     assert e.value.code == 2
+
+
+def test_a_toy_run_under_the_authors_rules_resumes_bitwise(tmp_path):
+    """An epoch after a checkpoint restore equals the straight run's, leaf for leaf."""
+    env, task, low, high = _setup(None)
+    cfg = uof.UOFConfig(cycles=2, episodes=4, low_updates=2, high_updates=2, batch_size=8,
+                        buffer_capacity=400, test_episodes=2, test_steps=4)
+    init, epoch = uof.vmapped(task, low, high, cfg)
+    fresh = lambda: init(jax.random.split(jax.random.PRNGKey(0), 1),
+                         jax.tree.map(lambda x: x[None], uof.params()))
+    st, _ = epoch(fresh())
+    io.save_checkpoint(tmp_path, st)
+    straight, m = jax.device_get(epoch(st))
+    resumed, m2 = jax.device_get(epoch(io.load_checkpoint(tmp_path, fresh())))
+    for a, b in zip(jax.tree.leaves((straight, m)), jax.tree.leaves((resumed, m2))):
+        np.testing.assert_array_equal(a, b)
