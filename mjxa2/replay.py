@@ -11,14 +11,28 @@ Sampling is uniform over valid rows, then uniform over ``t ∈ [start, end)`` (`
 or uniform over the transitions the rows cover, a row weighing its length (``by="transitions"``:
 the UOF authors' flat transition memory, whose option segments partition each episode); with
 probability ``1 − 1/(1 + k)`` (0.8 for k = 4) the goal is relabelled by one of the HER strategies
+below. ``by="authors"`` is the A2 authors' buffer (DRL_Implementation ``HindsightReplayBuffer``:
+``modify_episodes`` + ``store_episodes``, ``sample`` = ``random.sample`` over the flat memory):
+each row is stored as its ``L = end − start`` transitions plus k relabelled copies of each of
+its first ``L − k``, and a mini-batch is uniform over those stored transitions — transition t
+weighs ``1 + k·[t < end − k]``, a copy is relabelled, an original never is
+(:func:`stored_count` is that number per row).
 
-* ``future``:  achieved goal at ``t' ∈ [t+1, end]`` (same row),
+* ``future``:  achieved goal at ``t' ∈ [t + f, end]`` (same row; ``f = future_from``: 1 as in
+  the HER paper, 2 in the authors' buffer, whose copies take the achieved goal stored with a
+  later transition ``ind ∈ [t+1, L−1]``, i.e. the state after it),
 * ``final``:   achieved goal at ``end`` (same row),
 * ``episode``: achieved goal at ``t' ∈ [start, end]`` (same row),
 * ``random``:  achieved goal at any stored state of any episode,
 
-and the reward is recomputed with the task's ``compute_reward``. All memory is allocated once
-(capacity in transitions), all state is in the pytree, every function is jittable.
+and the reward is recomputed with the task's ``compute_reward``. The discount (``terminal``):
+``"env"`` — 0 only at a real termination (time limits bootstrap); ``"achieved"`` — also 0 where
+the sampled transition's reward is 0 (the goal it is conditioned on is achieved), the authors'
+``terminate_on_achieve`` (stored done ``1 − goal_achieved``, and ``d = 0 if r == 0`` for every
+HER copy); ``"dqn"`` — the authors' DQN: an original transition ends at the episode's last stored
+step (their stored ``1 − done`` with gym's time limit as ``done``), a relabelled one where its
+reward is 0. All memory is allocated once (capacity in transitions), all state is in the pytree,
+every function is jittable.
 """
 
 from __future__ import annotations
@@ -30,7 +44,8 @@ import jax.numpy as jnp
 from flax import struct
 
 STRATEGIES = ("future", "final", "episode", "random")
-SAMPLINGS = ("rows", "transitions")
+SAMPLINGS = ("rows", "transitions", "authors")
+TERMINALS = ("env", "achieved", "dqn")
 
 
 @struct.dataclass
@@ -96,20 +111,42 @@ def init(capacity: int, episode_length: int, obs_size: int, goal_size: int, max_
         cum_rows=z(slots, dtype=jnp.int32), ptr=jnp.int32(0), n_filled=jnp.int32(0))
 
 
-def insert(buf: Buffer, ep: Episodes) -> Buffer:
-    """Write E episodes into the next E slots of the ring (overwriting the oldest)."""
+def stored_count(row_start, row_end, n_rows, k: int):
+    """Transitions the authors' HER buffer stores for each slot's rows, ``L + k·max(L − k, 0)``
+    per row of length L (``modify_episodes``, ``future``: k copies of each of the first L − k
+    transitions), summed over the slot's valid rows: ``(S,)``."""
+    valid = jnp.arange(row_start.shape[-1]) < n_rows[..., None]
+    L = jnp.where(valid, row_end - row_start, 0)
+    return jnp.sum(L + k * jnp.maximum(L - k, 0), axis=-1)
+
+
+def insert(buf: Buffer, ep: Episodes, stored_capacity: int | None = None, k: int = 4) -> Buffer:
+    """Write E episodes into the next E slots of the ring (overwriting the oldest).
+
+    ``stored_capacity``: also drop (``n_rows = 0``) the oldest slots beyond the newest ones whose
+    :func:`stored_count` sums to at most this many transitions — the authors' 1e6 counts stored
+    transitions, HER copies and extrapolated rows included, so it keeps far fewer episodes than
+    ``capacity // T`` slots (at least the newest slot is kept); ``None``: slots only."""
     e = ep.length.shape[0]
     idx = (buf.ptr + jnp.arange(e)) % buf.num_slots
     put = lambda dst, src: dst.at[idx].set(src.astype(dst.dtype))
     n_rows = put(buf.n_rows, ep.n_rows)
+    ptr = (buf.ptr + e) % buf.num_slots
+    n_filled = jnp.minimum(buf.n_filled + e, buf.num_slots)
+    if stored_capacity is not None:
+        row_start, row_end = put(buf.row_start, ep.row_start), put(buf.row_end, ep.row_end)
+        newest_first = (ptr - 1 - jnp.arange(buf.num_slots)) % buf.num_slots
+        count = stored_count(row_start, row_end, n_rows, k)[newest_first]
+        keep = (jnp.cumsum(count) <= stored_capacity) | (jnp.arange(buf.num_slots) == 0)
+        n_filled = jnp.minimum(n_filled, jnp.sum(keep & (count > 0)).astype(jnp.int32))
+        n_rows = n_rows.at[newest_first].set(jnp.where(keep, n_rows[newest_first], 0))
     return buf.replace(
         obs=put(buf.obs, ep.obs), achieved_goal=put(buf.achieved_goal, ep.achieved_goal),
         action=put(buf.action, ep.action), length=put(buf.length, ep.length),
         terminal=put(buf.terminal, ep.terminal), row_start=put(buf.row_start, ep.row_start),
         row_end=put(buf.row_end, ep.row_end), row_goal=put(buf.row_goal, ep.row_goal),
         n_rows=n_rows, cum_rows=jnp.cumsum(n_rows).astype(jnp.int32),
-        ptr=(buf.ptr + e) % buf.num_slots,
-        n_filled=jnp.minimum(buf.n_filled + e, buf.num_slots))
+        ptr=ptr, n_filled=n_filled)
 
 
 def _randint(key, shape, low, high):
@@ -129,12 +166,16 @@ def sample_rows(buf: Buffer, key: jax.Array, n: int):
     return slot, buf.row_start[slot, r], buf.row_end[slot, r], buf.row_goal[slot, r]
 
 
-def sample_transitions(buf: Buffer, key: jax.Array, n: int):
+def sample_transitions(buf: Buffer, key: jax.Array, n: int, copies: int | None = None):
     """``n`` transitions uniformly over those the valid rows cover (a row weighs its length):
-    (slot, start, end, goal, t) of each one's row."""
+    (slot, start, end, goal, t) of each one's row. ``copies = k``: uniformly over what the
+    authors' buffer stores instead (a row weighs :func:`stored_count`); then also a sixth
+    output, whether the drawn transition is a relabelled copy."""
     R = buf.row_start.shape[1]
     valid = jnp.arange(R)[None] < buf.n_rows[:, None]
-    row_len = jnp.where(valid, buf.row_end - buf.row_start, 0)          # (S, R)
+    length = jnp.where(valid, buf.row_end - buf.row_start, 0)           # (S, R)
+    k = 0 if copies is None else copies
+    row_len = length + k * jnp.maximum(length - k, 0)                   # stored per row
     slot_len = jnp.sum(row_len, 1)
     cum = jnp.cumsum(slot_len)
     u = _randint(key, (n,), 0, jnp.maximum(cum[-1], 1))
@@ -144,28 +185,42 @@ def sample_transitions(buf: Buffer, key: jax.Array, n: int):
     cum_row = jnp.cumsum(row_len[slot], 1)                               # (n, R)
     r = jnp.minimum(jnp.sum(cum_row <= off[:, None], 1), R - 1)
     rows = jnp.arange(n)
-    t = buf.row_start[slot, r] + off - (cum_row[rows, r] - row_len[slot, r])
-    return slot, buf.row_start[slot, r], buf.row_end[slot, r], buf.row_goal[slot, r], t
+    u_row = off - (cum_row[rows, r] - row_len[slot, r])                  # within the row
+    start = buf.row_start[slot, r]
+    out = (slot, start, buf.row_end[slot, r], buf.row_goal[slot, r])
+    if copies is None:
+        return (*out, start + u_row)
+    L = length[slot, r]
+    copy = u_row >= L                       # originals first, then k copies per early step
+    t = start + jnp.where(copy, (u_row - L) // max(k, 1), u_row)
+    return (*out, t, copy)
 
 
 def sample(buf: Buffer, key: jax.Array, batch_size: int,
            compute_reward: Callable[[jax.Array, jax.Array], jax.Array],
-           strategy: str = "future", k: int = 4, by: str = "rows") -> Transition:
+           strategy: str = "future", k: int = 4, by: str = "rows", terminal: str = "env",
+           future_from: int = 1) -> Transition:
     """A HER mini-batch (see the module docstring); ``by``: "rows" (uniform over rows, then
-    over their transitions) or "transitions". The buffer must hold at least one row."""
+    over their transitions), "transitions" or "authors"; ``terminal``: "env", "achieved" or
+    "dqn"; ``future_from``: the first future offset. The buffer must hold at least one row."""
     if strategy not in STRATEGIES:
         raise ValueError(f"unknown HER strategy {strategy!r}; valid: {', '.join(STRATEGIES)}")
     if by not in SAMPLINGS:
         raise ValueError(f"unknown sampling {by!r}; valid: {', '.join(SAMPLINGS)}")
+    if terminal not in TERMINALS:
+        raise ValueError(f"unknown terminal rule {terminal!r}; valid: {', '.join(TERMINALS)}")
     k_row, k_t, k_her, k_goal, k_slot = jax.random.split(key, 5)
     if by == "rows":
         slot, start, end, goal = sample_rows(buf, k_row, batch_size)
         t = _randint(k_t, (batch_size,), start, end)
-    else:
+    elif by == "transitions":
         slot, start, end, goal, t = sample_transitions(buf, k_row, batch_size)
+    else:
+        slot, start, end, goal, t, copy = sample_transitions(buf, k_row, batch_size, copies=k)
 
     if strategy == "future":
-        g_slot, g_t = slot, _randint(k_goal, (batch_size,), t + 1, end + 1)
+        low = jnp.minimum(t + future_from, end)
+        g_slot, g_t = slot, _randint(k_goal, (batch_size,), low, end + 1)
     elif strategy == "final":
         g_slot, g_t = slot, end
     elif strategy == "episode":
@@ -174,11 +229,20 @@ def sample(buf: Buffer, key: jax.Array, batch_size: int,
         g_slot = _randint(k_slot, (batch_size,), 0, jnp.maximum(buf.n_filled, 1))
         g_slot = (buf.ptr - 1 - g_slot) % buf.num_slots  # count back from the newest slot
         g_t = _randint(k_goal, (batch_size,), 0, buf.length[g_slot] + 1)
-    relabel = jax.random.uniform(k_her, (batch_size,)) < 1.0 - 1.0 / (1.0 + k)
+    if by == "authors":
+        relabel = copy
+    else:
+        relabel = jax.random.uniform(k_her, (batch_size,)) < 1.0 - 1.0 / (1.0 + k)
     goal = jnp.where(relabel[:, None], buf.achieved_goal[g_slot, g_t], goal)
 
     next_ag = buf.achieved_goal[slot, t + 1]
-    terminal = buf.terminal[slot] & (t == buf.length[slot] - 1)
+    reward = compute_reward(next_ag, goal)
+    last = t == buf.length[slot] - 1
+    done = buf.terminal[slot] & last
+    if terminal == "achieved":
+        done = done | (reward == 0)
+    elif terminal == "dqn":
+        done = jnp.where(relabel, reward == 0, last)
     return Transition(obs=buf.obs[slot, t], action=buf.action[slot, t],
-                      reward=compute_reward(next_ag, goal), next_obs=buf.obs[slot, t + 1],
-                      goal=goal, discount=1.0 - terminal.astype(jnp.float32))
+                      reward=reward, next_obs=buf.obs[slot, t + 1],
+                      goal=goal, discount=1.0 - done.astype(jnp.float32))
