@@ -54,6 +54,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--her", default="future", help="future | final | episode | random")
     p.add_argument("--her-k", type=int, default=4, help="HER k (relabel prob. 1 − 1/(1+k))")
     p.add_argument("--buffer", type=float, default=1e6, help="replay capacity in transitions")
+    # replay semantics (loop.RunConfig; defaults: the A2 authors' buffer)
+    p.add_argument("--buffer-count", default="stored",
+                   help="what --buffer counts: stored (the authors': HER copies too) | slots")
+    p.add_argument("--sampling", default="authors",
+                   help="mini-batch draw: authors (uniform over stored copies) | rows | transitions")
+    p.add_argument("--terminal", default="authors",
+                   help="stored discount: authors | achieved | dqn | env (real terminations only)")
+    p.add_argument("--her-future-from", type=int, default=2,
+                   help="future HER goals from t + this (2: the authors' buffer, 1: HER paper)")
     p.add_argument("--test-episodes", type=int, default=30, help="test episodes per subgoal")
     p.add_argument("--no-extrapolation", action="store_true", help="disable trajectory extrapolation")
     p.add_argument("--subgoal-eval", default="chain",
@@ -105,6 +114,14 @@ def validate(args) -> dict:
         fail(f"unknown --subgoal-eval {args.subgoal_eval!r}; valid: {', '.join(SUBGOAL_EVALS)}")
     if args.her not in replay.STRATEGIES:
         fail(f"unknown --her {args.her!r}; valid: {', '.join(replay.STRATEGIES)}")
+    from mjxa2.loop import BUFFER_COUNTS, TERMINALS
+    for flag, value, valid in (("--buffer-count", args.buffer_count, BUFFER_COUNTS),
+                               ("--sampling", args.sampling, replay.SAMPLINGS),
+                               ("--terminal", args.terminal, TERMINALS)):
+        if value not in valid:
+            fail(f"unknown {flag} {value!r}; valid: {', '.join(valid)}")
+    if args.her_future_from < 1:
+        fail(f"--her-future-from must be >= 1, got {args.her_future_from}")
     for name, value in (("eta", args.eta), ("tau_s", args.tau_s), ("lr", args.lr)):
         err = sweep.check_value(name, value)
         if err:
@@ -153,7 +170,9 @@ def validate(args) -> dict:
                 "her_k": args.her_k, "test_episodes": args.test_episodes,
                 "success_average": args.success_average,
                 "extrapolate": not args.no_extrapolation, "subgoal_eval": args.subgoal_eval,
-                "presample": True},        # the cycle's mini-batches drawn at once (RunConfig)
+                "presample": True,         # the cycle's mini-batches drawn at once (RunConfig)
+                "buffer_count": args.buffer_count, "sampling": args.sampling,
+                "terminal": args.terminal, "her_future_from": args.her_future_from},
         "checkpoint_every": args.checkpoint_every,
         **({"physics": physics} if physics else {}),
     }
@@ -178,6 +197,9 @@ def resolve_out(args, config: dict) -> Path:
             fail(f"--resume: no run with a checkpoint in {out}")
         old = io.load_config(out)
         old.get("run", {}).setdefault("presample", True)   # recorded since session 9, always on
+        for k, v in (("buffer_count", "slots"), ("sampling", "rows"), ("terminal", "env"),
+                     ("her_future_from", 1)):   # a run recorded without them had these
+            old.get("run", {}).setdefault(k, v)
         diff = sorted(k for k in set(old) | set(config)
                       if k not in _RESUMABLE and k not in ("env", "agent_config", "versions")
                       and io.to_jsonable(old.get(k)) != io.to_jsonable(config.get(k)))

@@ -34,6 +34,21 @@ from mjxa2 import a2, explore, replay
 
 
 SUBGOAL_EVALS = ("chain", "direct")
+BUFFER_COUNTS = ("stored", "slots")
+TERMINALS = ("authors",) + replay.TERMINALS
+
+
+def check_config(cfg: "RunConfig"):
+    """Raise ``ValueError`` naming the valid choices for a bad choice field of ``cfg``."""
+    for name, value, valid in (("subgoal_eval", cfg.subgoal_eval, SUBGOAL_EVALS),
+                               ("buffer_count", cfg.buffer_count, BUFFER_COUNTS),
+                               ("sampling", cfg.sampling, replay.SAMPLINGS),
+                               ("terminal", cfg.terminal, TERMINALS),
+                               ("her_strategy", cfg.her_strategy, replay.STRATEGIES)):
+        if value not in valid:
+            raise ValueError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
+    if cfg.her_future_from < 1:
+        raise ValueError(f"her_future_from must be >= 1, got {cfg.her_future_from}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,7 +64,29 @@ class RunConfig:
     batch_size: int = 128
     """mini-batch size"""
     buffer_capacity: int = 1_000_000
-    """replay capacity in transitions"""
+    """replay capacity in transitions (see ``buffer_count``)"""
+    buffer_count: str = "stored"
+    """what the capacity counts: ``stored`` — the transitions the authors' buffer stores, each
+    trajectory row's L plus its k·(L − k) HER copies (DRL_Implementation ``HindsightReplayBuffer``:
+    1e6 holds ≈ 4–5 epochs of vanilla ChestPickAndPlace, fewer with extrapolated rows), the
+    newest episodes within it are kept (``replay.insert``); ``slots`` — ``capacity // T`` whole
+    episodes (≈ 25 epochs at T = 50)"""
+    sampling: str = "authors"
+    """mini-batch draw (``replay.sample`` ``by``): ``authors`` — uniform over the transitions the
+    authors' buffer stores (a transition of a row weighs 1 + k if it is one of the row's first
+    L − k, else 1; a drawn copy is relabelled, an original never: ``random.sample`` over their
+    flat memory); ``rows`` — uniform over rows, then over t, relabelled with probability
+    k/(1+k); ``transitions`` — uniform over the rows' transitions, relabelled likewise"""
+    terminal: str = "authors"
+    """the stored discount (``replay.sample`` ``terminal``): ``authors`` — ``dqn`` for a
+    discrete-action task, else ``achieved``, as the authors' agents with
+    ``terminate_on_achieve`` store it (``ddpg_her_ta2.py``/``sac_her_ta2.py``: ``1 −
+    goal_achieved``; ``dqn_her_ta2.py``: ``1 − done`` with the time limit as done; HER copies
+    ``d = 0 if r == 0``); ``achieved``, ``dqn``, or ``env`` — real terminations only"""
+    her_future_from: int = 2
+    """``future`` goals are achieved goals at ``t' ∈ [t + her_future_from, end]``: 2 in the
+    authors' buffer (a copy of transition t takes the achieved goal stored with a later
+    transition, the state after it), 1 in the HER paper"""
     her_strategy: str = "future"
     """future | final | episode | random"""
     her_k: int = 4
@@ -237,8 +274,11 @@ def make_train(env: GoalEnv, agent, cfg: RunConfig):
     """Pure ``init(key, hp) -> TrainState`` and ``train_epoch(ts) -> (ts, metrics)`` for one
     member; vmap both over seeds/grid (see :func:`vmapped`)."""
     T, I, E = env.episode_length, env.num_subgoals, cfg.episodes
+    check_config(cfg)
     rollout = make_rollout(env, agent)
     discrete = env.discrete
+    terminal = cfg.terminal if cfg.terminal != "authors" else ("dqn" if discrete else "achieved")
+    stored_capacity = cfg.buffer_capacity if cfg.buffer_count == "stored" else None
     rows_fn = jax.vmap(lambda i, g, n: a2.episode_rows(i, g, n, I, cfg.extrapolate))
     delay = getattr(agent.config, "delay", 1)
     if cfg.updates_per_cycle % delay:
@@ -263,12 +303,13 @@ def make_train(env: GoalEnv, agent, cfg: RunConfig):
         start, end, goal, n_rows = rows_fn(ro.goal_idx, ro.goal, length)
         buffer = replay.insert(ts.buffer, replay.Episodes(
             ro.obs, ro.achieved_goal, ro.action, length, ro.terminal,
-            start, end, goal, n_rows))
+            start, end, goal, n_rows), stored_capacity, cfg.her_k)
         seen = (jnp.arange(T + 1)[None, :] <= length[:, None]) & ~ro.faulted[:, None]
         agent_state = agent.observe(ts.agent, ro.obs, ro.achieved_goal, seen)
 
         sample = lambda k: replay.sample(buffer, k, cfg.batch_size, env.compute_reward,
-                                         cfg.her_strategy, cfg.her_k)
+                                         cfg.her_strategy, cfg.her_k, cfg.sampling, terminal,
+                                         cfg.her_future_from)
         k_sample, k_update = jnp.swapaxes(
             jax.vmap(jax.random.split)(jax.random.split(k_upd, cfg.updates_per_cycle)), 0, 1)
         # presample: every mini-batch drawn at once; else each update draws its own from its key
