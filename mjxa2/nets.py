@@ -1,4 +1,8 @@
-"""flax.linen networks (thesis 4.3.1: ReLU hidden layers, tanh actor outputs, linear critics)."""
+"""flax.linen networks (thesis 4.3.1: ReLU hidden layers, tanh actor outputs, linear critics).
+
+The actor-critic networks are orthogonally initialised with gain ``gain`` on every layer, biases
+0; the A2 authors' ``orthogonal_init`` (DRL_Implementation ``networks_mlp.py``) uses gain 1.
+"""
 
 from __future__ import annotations
 
@@ -33,10 +37,11 @@ class DeterministicActor(nn.Module):
 
     hidden: Sequence[int]
     action_size: int
+    gain: float = 2.0 ** 0.5
 
     @nn.compact
     def __call__(self, x):
-        return jnp.tanh(MLP(self.hidden, self.action_size, orthogonal(jnp.sqrt(2.0)))(x))
+        return jnp.tanh(MLP(self.hidden, self.action_size, orthogonal(self.gain))(x))
 
 
 class GaussianActor(nn.Module):
@@ -45,10 +50,11 @@ class GaussianActor(nn.Module):
     hidden: Sequence[int]
     action_size: int
     log_std_range: tuple[float, float] = (-6.0, 1.0)
+    gain: float = 2.0 ** 0.5
 
     @nn.compact
     def __call__(self, x):
-        out = MLP(self.hidden, 2 * self.action_size, orthogonal(jnp.sqrt(2.0)))(x)
+        out = MLP(self.hidden, 2 * self.action_size, orthogonal(self.gain))(x)
         mean, log_std = jnp.split(out, 2, axis=-1)
         return mean, jnp.clip(log_std, *self.log_std_range)
 
@@ -57,9 +63,10 @@ class TwinCritic(nn.Module):
     """Two independent Q(s, g, a) heads on ``[obs ‖ goal ‖ action]``; returns ``(..., 2)``."""
 
     hidden: Sequence[int]
+    gain: float = 2.0 ** 0.5
 
     @nn.compact
     def __call__(self, x, action):
         xa = jnp.concatenate([x, action], axis=-1)
-        qs = [MLP(self.hidden, 1, orthogonal(jnp.sqrt(2.0)))(xa)[..., 0] for _ in range(2)]
+        qs = [MLP(self.hidden, 1, orthogonal(self.gain))(xa)[..., 0] for _ in range(2)]
         return jnp.stack(qs, axis=-1)

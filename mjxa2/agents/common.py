@@ -26,6 +26,14 @@ class ActorCriticConfig:
     """Polyak rate of the target networks"""
     value_clip: tuple[float, float] = (-50.0, 0.0)
     """targets are clipped into this range"""
+    init_gain: float = 2.0 ** 0.5
+    """orthogonal-init gain of every actor and critic layer: √2 here (the UOF agents keep it);
+    the A2 agents (``agents.make``) use :data:`A2_INIT_GAIN`, the authors' gain 1"""
+
+
+A2_INIT_GAIN = 1.0
+"""the A2 authors' ``orthogonal_init`` (DRL_Implementation ``networks_mlp.py``): every layer's
+weight ``nn.init.orthogonal_`` with its default gain 1, biases 0"""
 
 
 class ActorCritic(NamedTuple):

@@ -46,8 +46,8 @@ Agent = common.ActorCritic
 
 def make_ddpg(obs_size: int, goal_size: int, action_size: int,
               config: DDPGConfig = DDPGConfig()) -> Agent:
-    actor = DeterministicActor(config.hidden, action_size)
-    critic = TwinCritic(config.hidden)
+    actor = DeterministicActor(config.hidden, action_size, gain=config.init_gain)
+    critic = TwinCritic(config.hidden, gain=config.init_gain)
     opt = optax.inject_hyperparams(optax.adam)(learning_rate=config.learning_rate)
 
     def init(key, learning_rate=None) -> DDPGState:

@@ -1,8 +1,8 @@
 """Goal-conditioned DQN (thesis Eq. 4.3) with the authors' settings.
 
 ``y = clip(r + γ d max_a' Q⁻(s', a', g), −50, 0)``, smooth-L1 loss on ``Q(s, a, g) − y``,
-Adam, Polyak-averaged target network after every gradient step, inputs ``[s ‖ g]`` normalised
-by running statistics. Exploration: ε-greedy with the exponential decay of thesis 4.2.4 or the
+Adam, Polyak-averaged target network after every gradient step, inputs ``[s ‖ g]`` as they
+are (``normalize``: by running statistics instead), orthogonal init (``init``). Exploration: ε-greedy with the exponential decay of thesis 4.2.4 or the
 adaptive ε of Eq. 4.8.
 
 As in the authors' ``dqn_her_ta2.py``, actions are chosen with the target network
@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 from typing import NamedTuple
 
+import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import optax
@@ -23,6 +24,9 @@ from mjxa2 import explore, normalizer
 from mjxa2.agents import common
 from mjxa2.nets import QNetwork
 from mjxa2.replay import Transition
+
+
+INITS = ("orthogonal", "lecun")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,6 +51,12 @@ class DQNConfig:
     """β of the baseline exponential decay, in env steps"""
     act_with_target: bool = True
     """choose actions with the target network, as the authors' code"""
+    normalize: bool = False
+    """normalise ``[s ‖ g]`` by running statistics; the authors' ``dqn_her_ta2.py`` feeds the raw
+    inputs to its networks (its ``normalizer`` is never applied), so False"""
+    init: str = "orthogonal"
+    """``orthogonal``: every layer's weights orthogonal with gain 1, biases 0 (the authors'
+    ``Critic`` with DRL_Implementation's ``orthogonal_init``); ``lecun``: flax's default"""
 
 
 @struct.dataclass
@@ -70,7 +80,11 @@ class Agent(NamedTuple):
 
 def make_dqn(obs_size: int, goal_size: int, num_actions: int,
              config: DQNConfig = DQNConfig()) -> Agent:
-    net = QNetwork(hidden=config.hidden, out=num_actions)
+    if config.init not in INITS:
+        raise ValueError(f"unknown init {config.init!r}; valid: {', '.join(INITS)}")
+    kernel_init = (nn.initializers.orthogonal(1.0) if config.init == "orthogonal"
+                   else nn.linear.default_kernel_init)
+    net = QNetwork(hidden=config.hidden, out=num_actions, kernel_init=kernel_init)
     optimizer = optax.inject_hyperparams(optax.adam)(learning_rate=config.learning_rate)
     lo, hi = config.value_clip
 
@@ -83,7 +97,9 @@ def make_dqn(obs_size: int, goal_size: int, num_actions: int,
                         norm=normalizer.init(obs_size + goal_size))
 
     def q_values(params, norm, obs, goal):
-        return net.apply(params, common.inputs(norm, obs, goal))
+        if config.normalize:
+            return net.apply(params, common.inputs(norm, obs, goal))
+        return net.apply(params, jnp.concatenate([obs, goal], -1))
 
     def act(state: DQNState, obs, goal, key, epsilon=None):
         """ε-greedy action(s); ``epsilon=None`` is the greedy test policy."""

@@ -59,8 +59,8 @@ def tanh_gaussian_sample(key, mean, log_std, std_scale=1.0):
 
 def make_sac(obs_size: int, goal_size: int, action_size: int,
              config: SACConfig = SACConfig()) -> Agent:
-    actor = GaussianActor(config.hidden, action_size)
-    critic = TwinCritic(config.hidden)
+    actor = GaussianActor(config.hidden, action_size, gain=config.init_gain)
+    critic = TwinCritic(config.hidden, gain=config.init_gain)
     opt = optax.inject_hyperparams(optax.adam)(learning_rate=config.learning_rate)
     target_entropy = -float(action_size)
 
