@@ -63,3 +63,26 @@ def _batch(obs, goal):
     n = obs.shape[0]
     return Transition(obs=obs, action=jnp.zeros(n, jnp.int32), reward=-jnp.ones(n),
                       next_obs=obs, goal=goal, discount=jnp.ones(n))
+
+
+@pytest.mark.parametrize("param", ["alpha", "log_alpha"])
+def test_sac_tunes_alpha_itself_by_default(param):
+    """The authors' Adam step moves α by the learning rate (first Adam step = lr·sign); on
+    log α it moves α by exp(±lr) − 1 instead."""
+    from mjxa2.agents import sac
+    from mjxa2.replay import Transition
+    lr = 0.1
+    a = sac.make_sac(5, 3, 2, sac.SACConfig(learning_rate=lr, alpha_param=param))
+    st = a.init(jax.random.PRNGKey(0))
+    n = 32
+    k1, k2 = jax.random.split(jax.random.PRNGKey(1))
+    b = Transition(obs=jax.random.normal(k1, (n, 5)), action=jnp.zeros((n, 2)),
+                   reward=-jnp.ones(n), next_obs=jax.random.normal(k2, (n, 5)),
+                   goal=jnp.zeros((n, 3)), discount=jnp.ones(n))
+    _, m = a.update(st, b, jax.random.PRNGKey(2), delayed=True)
+    step = abs(float(m["alpha"]) - 1.0)
+    if param == "alpha":
+        assert sac.SACConfig().alpha_param == "alpha"
+        np.testing.assert_allclose(step, lr, rtol=1e-4)
+    else:
+        assert abs(step - lr) > 0.004

@@ -2,7 +2,8 @@
 
 Twin critics: ``y = clip(r + γ d (min_j Q⁻_j(s', a', g) − α log π(a'|s', g)), −50, 0)`` with
 ``a' ~ π(·|s', g)``. Actor: minimise ``α log π(a|s, g) − min_j Q_j(s, a, g)``. Temperature α
-auto-tuned towards entropy −|A| from α = 1. Actor, α and the target critics are updated every
+auto-tuned towards entropy −|A| from α = 1, Adam on α itself as the authors'
+``sac_her_ta2.py`` (``alpha_param``). Actor, α and the target critics are updated every
 second step (``delay``), the critics every step. tanh-Gaussian policy with log-std clamped to
 [−6, 1]. Exploration samples the policy; adaptive exploration scales its std by (1 − S)
 (Eq. 4.11). The test policy is ``tanh(mean)``.
@@ -22,6 +23,9 @@ from mjxa2.nets import GaussianActor, TwinCritic
 from mjxa2.replay import Transition
 
 
+ALPHA_PARAMS = ("alpha", "log_alpha")
+
+
 @dataclasses.dataclass(frozen=True)
 class SACConfig(common.ActorCriticConfig):
     """SAC hyper-parameters: the shared actor-critic settings plus these."""
@@ -30,6 +34,10 @@ class SACConfig(common.ActorCriticConfig):
     """initial temperature α"""
     delay: int = 2
     """actor, α and target updates every ``delay`` critic steps"""
+    alpha_param: str = "alpha"
+    """what Adam tunes: ``alpha`` — α itself, loss ``α·(−log π − H̄)`` (the authors'
+    ``sac_her_ta2.py``: ``alpha_train``; α is not kept positive); ``log_alpha`` — log α, the
+    usual SAC parameterisation (α > 0)"""
 
 
 @struct.dataclass
@@ -37,7 +45,7 @@ class SACState:
     actor: dict
     critic: dict
     target_critic: dict
-    log_alpha: jax.Array
+    log_alpha: jax.Array   # the tuned temperature parameter: α or log α (``alpha_param``)
     actor_opt: optax.OptState
     critic_opt: optax.OptState
     alpha_opt: optax.OptState
@@ -63,12 +71,17 @@ def make_sac(obs_size: int, goal_size: int, action_size: int,
     critic = TwinCritic(config.hidden, gain=config.init_gain)
     opt = optax.inject_hyperparams(optax.adam)(learning_rate=config.learning_rate)
     target_entropy = -float(action_size)
+    if config.alpha_param not in ALPHA_PARAMS:
+        raise ValueError(f"unknown alpha_param {config.alpha_param!r}; "
+                         f"valid: {', '.join(ALPHA_PARAMS)}")
+    direct = config.alpha_param == "alpha"
+    alpha_of = (lambda p: p) if direct else jnp.exp
 
     def init(key, learning_rate=None) -> SACState:
         k_a, k_c = jax.random.split(key)
         x = jnp.zeros((1, obs_size + goal_size))
         pa, pc = actor.init(k_a, x), critic.init(k_c, x, jnp.zeros((1, action_size)))
-        log_alpha = jnp.log(jnp.float32(config.init_alpha))
+        log_alpha = jnp.float32(config.init_alpha) if direct else jnp.log(jnp.float32(config.init_alpha))
         oa, oc, ol = opt.init(pa), opt.init(pc), opt.init(log_alpha)
         if learning_rate is not None:
             for o in (oa, oc, ol):
@@ -86,7 +99,7 @@ def make_sac(obs_size: int, goal_size: int, action_size: int,
     def critic_loss(pc, state: SACState, b: Transition, key):
         x, x2 = common.inputs(state.norm, b.obs, b.goal), common.inputs(state.norm, b.next_obs, b.goal)
         a2, logp2 = tanh_gaussian_sample(key, *actor.apply(state.actor, x2))
-        q_next = critic.apply(state.target_critic, x2, a2).min(-1) - jnp.exp(state.log_alpha) * logp2
+        q_next = critic.apply(state.target_critic, x2, a2).min(-1) - alpha_of(state.log_alpha) * logp2
         y = common.clipped_target(b.reward, b.discount, q_next, config.gamma, config.value_clip)
         q = critic.apply(pc, x, b.action)
         return common.twin_critic_loss(q, y), jnp.mean(q)
@@ -94,7 +107,7 @@ def make_sac(obs_size: int, goal_size: int, action_size: int,
     def actor_loss(pa, pc, log_alpha, state: SACState, b: Transition, key):
         x = common.inputs(state.norm, b.obs, b.goal)
         a, logp = tanh_gaussian_sample(key, *actor.apply(pa, x))
-        loss = jnp.mean(jnp.exp(log_alpha) * logp - critic.apply(pc, x, a).min(-1))
+        loss = jnp.mean(alpha_of(log_alpha) * logp - critic.apply(pc, x, a).min(-1))
         return loss, logp
 
     def update(state: SACState, b: Transition, key: jax.Array, delayed: bool | None = None):
@@ -109,7 +122,7 @@ def make_sac(obs_size: int, goal_size: int, action_size: int,
         metrics = {"loss": lc, "q": q}
         if delayed is False:
             new = state.replace(critic=pc, critic_opt=oc, steps=state.steps + 1)
-            return new, dict(metrics, alpha=jnp.exp(new.log_alpha))
+            return new, dict(metrics, alpha=alpha_of(new.log_alpha))
 
         (la, logp), ga = jax.value_and_grad(actor_loss, has_aux=True)(
             state.actor, pc, state.log_alpha, state, b, k_a)
@@ -126,7 +139,7 @@ def make_sac(obs_size: int, goal_size: int, action_size: int,
             alpha_opt=pick(ol, state.alpha_opt),
             target_critic=pick(optax.incremental_update(pc, state.target_critic, config.tau),
                                state.target_critic))
-        return new, dict(metrics, actor_loss=la, alpha=jnp.exp(new.log_alpha))
+        return new, dict(metrics, actor_loss=la, alpha=alpha_of(new.log_alpha))
 
     def exploration(success, env_steps, adaptive):
         """Per-subgoal std scale: ``1 − S`` where ``adaptive`` (Eq. 4.11), else 1."""
