@@ -44,7 +44,9 @@ def test_probe_q_values_terminal():
 
 def agent_q(agent, state, b):
     from mjxa2.nets import QNetwork
-    x = normalizer.normalize(state.norm, jnp.concatenate([b.obs, b.goal], -1))
+    x = jnp.concatenate([b.obs, b.goal], -1)   # raw inputs unless config.normalize
+    if agent.config.normalize:
+        x = normalizer.normalize(state.norm, x)
     return np.asarray(QNetwork(hidden=agent.config.hidden, out=3).apply(state.params, x))
 
 
