@@ -15,7 +15,8 @@ from mjxa2 import loop, sweep
 from mjxa2.agents import ddpg
 
 CFG = loop.RunConfig(cycles=2, episodes=4, updates_per_cycle=4, batch_size=16,
-                     buffer_capacity=2000, test_episodes=4)
+                     buffer_capacity=2000, test_episodes=4,
+                     buffer_count="slots")   # every good episode kept: the counts below
 HP = {"eta": 0.75, "tau_s": 0.3, "lr": 1e-3}
 
 

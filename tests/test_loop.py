@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import envs_mjx
-from mjxa2 import io, loop, sweep
+from mjxa2 import io, loop, replay, sweep
 from mjxa2.agents import dqn
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -57,8 +57,12 @@ def test_shapes_and_no_retracing(setup, tmp_path):
     assert np.all(np.isfinite(np.asarray(m["loss"])))
     # chain (demonstration-mode) tests: reaching subgoal i+1 requires reaching subgoal i
     assert np.all(np.diff(np.asarray(m["subgoal_success"]), axis=-1) <= 1e-6)
-    # the buffer holds 3 epochs × 3 cycles × 4 episodes (it has room for 100)
-    assert np.all(np.asarray(ts.buffer.n_filled) == 36)
+    # of the 3 epochs × 3 cycles × 4 episodes (room for 100 slots) the buffer keeps the newest
+    # whose stored transitions, HER copies included, fit in 4000 (RunConfig.buffer_count)
+    b, filled = ts.buffer, np.asarray(ts.buffer.n_filled)
+    count = np.asarray(replay.stored_count(b.row_start, b.row_end, b.n_rows, TINY.her_k))
+    assert np.all(count.sum(-1) <= 4000) and np.all((filled >= 10) & (filled < 36))
+    assert np.all((count > 0).sum(-1) == filled)
     # seeds differ: the two members did not learn the same network
     p = jax.tree.leaves(ts.agent.params)[0]
     assert not np.allclose(p[0], p[1])
