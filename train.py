@@ -209,6 +209,8 @@ def resolve_out(args, config: dict) -> Path:
         cli.keep_recorded_impl(config, old, getattr(args, "physics_impl", "auto"))
         if "env" in old:      # the task as the run recorded it (cli.make_env)
             config["env"] = old["env"]
+        if "agent_config" in old:   # checked against this code's agent in main()
+            config["agent_config"] = old["agent_config"]
         old.get("run", {}).setdefault("presample", True)   # recorded since session 9, always on
         for k, v in (("buffer_count", "slots"), ("sampling", "rows"), ("terminal", "env"),
                      ("her_future_from", 1)):   # a run recorded without them had these
@@ -255,6 +257,9 @@ def main(argv=None) -> int:
 
     env = make_env(config)
     agent = make_agent(config["agent"], env)
+    if args.resume and "agent_config" in config:
+        cli.check_agent_config("train.py", out, config["agent_config"],
+                               dataclasses.asdict(agent.config))
     run_cfg = loop.RunConfig(**config["run"])
     config["env"] = dataclasses.asdict(env.config)
     config["agent_config"] = dataclasses.asdict(agent.config)

@@ -178,6 +178,20 @@ def check_resume(prog: str, out, config: dict, template, epochs: int) -> tuple[i
     return done, epochs == done
 
 
+def check_agent_config(prog: str, out, recorded: dict, current: dict) -> None:
+    """Exit 2 (before anything is compiled) where the agent this code builds for a resumed run
+    is not the one it recorded — a setting changed, or added since the run was made (e.g.
+    DQN's input normalisation): the checkpoint would be trained on under other rules."""
+    from mjxa2 import io
+
+    new, old = io.to_jsonable(current), io.to_jsonable(recorded)
+    diff = sorted(k for k in set(new) | set(old) if new.get(k, "<absent>") != old.get(k, "<absent>"))
+    if diff:
+        fail(prog, f"--resume: {out} was trained with other agent settings than this code "
+                   f"builds (differs in: {', '.join(diff)}); resume it with the code it was "
+                   f"made with")
+
+
 def check_state_epoch(prog: str, out, state, done: int) -> None:
     """Exit 2 where a restored state's epoch counter is not its checkpoint header's."""
     import numpy as np

@@ -113,3 +113,14 @@ def test_warp_overflow_is_detected_and_faults_the_world():
     assert over.any() and np.all(fault[over])
     over, fault = overflows(8)
     assert not over.any() and not fault.any()
+
+
+def test_resume_refuses_an_agent_trained_under_other_settings(capsys):
+    recorded = {"hidden": [64, 128, 64], "normalize": True}
+    with pytest.raises(SystemExit) as e:
+        cli.check_agent_config("train.py", Path("run"), recorded,
+                               {"hidden": (64, 128, 64), "normalize": False, "init": "orthogonal"})
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and err.count("\n") == 1 and "differs in: init, normalize" in err
+    cli.check_agent_config("train.py", Path("run"), recorded,
+                           {"hidden": (64, 128, 64), "normalize": True})   # the same: no exit
