@@ -211,7 +211,7 @@ def resolve_out(args, config: dict) -> Path:
             config["env"] = old["env"]
         if "agent_config" in old:   # checked against this code's agent in main()
             config["agent_config"] = old["agent_config"]
-        old.get("run", {}).setdefault("presample", True)   # recorded since session 9, always on
+        old.get("run", {}).setdefault("presample", True)   # older configs lack it: always on
         for k, v in (("buffer_count", "slots"), ("sampling", "rows"), ("terminal", "env"),
                      ("her_future_from", 1)):   # a run recorded without them had these
             old.get("run", {}).setdefault(k, v)

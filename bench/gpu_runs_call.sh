@@ -19,7 +19,7 @@ fi
 # a retry on the same warm machine loads the benches' compiled programs instead of compiling
 # them again (train.py does this by itself); a bench's compile time then shows the load
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/.jax_cache}
-# and a fresh machine starts from the compiled programs of an earlier session if they were
+# and a fresh machine starts from the compiled programs of an earlier machine if they were
 # kept: copy the returned jax_cache.tgz to .gpu_cache/ here and carry .gpu_cache (git-ignored)
 if [[ -f .gpu_cache/jax_cache.tgz && ! -d "$JAX_COMPILATION_CACHE_DIR" ]]; then
   mkdir -p "$JAX_COMPILATION_CACHE_DIR" && tar xzf .gpu_cache/jax_cache.tgz -C "$JAX_COMPILATION_CACHE_DIR"
@@ -38,7 +38,7 @@ fi
 nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv -l 20 > "$OUT/smi.csv" &
 smi=$!
 # $OUT returns at most 8 files: the runs' configs, metrics and logs travel as one archive,
-# refreshed every minute, so that a call cut short (the session's device time spent, the
+# refreshed every minute, so that a call cut short (the device time spent, the
 # machine taken back) still returns the epochs it finished
 snapshot() {     # one temporary file per shell: a tar left running by the killed loop can't clash
   tar czf "$OUT/runs.$BASHPID.tgz" --exclude='*.npys*' --exclude='*.msgpack*' --exclude='*.npz' \

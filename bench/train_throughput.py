@@ -8,7 +8,7 @@ split, GPU memory and compile time for several seed counts in one program.
 
 Each seed count runs the thesis schedule's epoch shape (16 episodes per cycle, 640 updates per
 cycle, 30 + 30 test episodes, buffer 1e6 per seed) with ``--cycles`` cycles per call instead of
-50 (to fit a GPU session); the first call compiles, the second is timed. The same program with
+50 (to fit one GPU machine); the first call compiles, the second is timed. The same program with
 0 updates per cycle gives the collection + test share, the difference the update share.
 ``thesis_schedule_min`` projects the thesis's epochs × 50 cycles from the timed call (it counts
 the tests once per ``--cycles`` cycles instead of once per 50, so it slightly overestimates).

@@ -5,7 +5,7 @@ From the run's checkpoint, one member's demonstrated training rollout (every epi
 its abstract demonstration, no exploration noise), with each episode's high-level goal sampled
 among its chain's subtasks and with the end goal only: per option, the segments chosen and how
 many of them start where the option's goal already holds (each such choice runs one low-level
-step; since session 18 they get no replay row, Algorithm 2's "while not low level goal
+step; they get no replay row, Algorithm 2's "while not low level goal
 achieved" running no step for them)."""
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(ROOT / ".jax_cache"))
 # LLVM's backend optimisation off: the tests' programs are compile-bound (tiny shapes, one or
 # two calls each), and -O0 cuts an MJX program's compile time by about a third; the suite took
-# 13 min 52 s with XLA's default and 10 min 7 s with this on the same 2-core machine (session 14).
+# 13 min 52 s with XLA's default and 10 min 7 s with this on the same 2-core machine.
 # Subprocesses (the CLI and bench tests) inherit it. Set XLA_FLAGS yourself to override.
 os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
 # the scripts the tests run (bench/*.sh) call $PYTHON: this interpreter, with its packages,

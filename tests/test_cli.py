@@ -124,8 +124,8 @@ def test_uof_physics_options_reach_the_env():
 
 def test_uof_goal_and_row_rules_are_member_parameters():
     """The three task-1 rules (sampled goals without / with trivial-segment rows, the end goal
-    only) as grid points of one program; the flags set the base point (since session 24:
-    trivial rows, as the authors' code; batches by segment unless --sample-by transitions);
+    only) as grid points of one program; the flags set the base point (trivial rows,
+    as the authors' code; batches by segment unless --sample-by transitions);
     configs written before
     the rules were per member read as the code that wrote them."""
     from mjxa2 import cli_uof
@@ -145,10 +145,10 @@ def test_uof_goal_and_row_rules_are_member_parameters():
     m = parse(["--final-goal-only", "--no-trivial-segments"])["members"][0]
     assert (m["sample"], m["trivial"]) == (False, False)
     old = {**config, "members": [{"seed": 0, "demo": 0.75, "ae": True}]}
-    for run, sample in (({}, 0), ({"sample_goals": True}, 1)):      # before / since session 17
+    for run, sample in (({}, 0), ({"sample_goals": True}, 1)):      # configs without / with it
         hp = cli_uof.member_params({**old, "run": run}, 0)
         assert (float(hp.sample_goals[0]), float(hp.trivial_rows[0])) == (sample, 0)
-    import envs_mjx                       # and batches by option segment before session 24
+    import envs_mjx                       # and configs without sample_by batch by option segment
     env = envs_mjx.make("uof_task1")
     legacy = {k: v for k, v in config["run"].items() if k != "sample_by"}
     assert cli_uof.build({**config, "run": legacy}, env)[3].sample_by == "rows"

@@ -167,7 +167,7 @@ def test_sampled_high_level_goals_cut_the_demonstrated_chain():
     lb = replay.init(64 * 12, 12, env.obs_size, env.goal_size, 12, (env.action_size,), jnp.float32)
     lb = uof.store_low(low, ls, lb, out)[1]
     assert int(lb.cum_rows[-1]) == kept.sum() < (new | (np.arange(12) == 0)).sum()
-    # ``trivial_rows`` (the rule before session 18) gives every segment a row
+    # ``trivial_rows`` (the other rule) gives every segment a row
     lb = replay.init(64 * 12, 12, env.obs_size, env.goal_size, 12, (env.action_size,), jnp.float32)
     lb = uof.store_low(low, ls, lb, out, jnp.bool_(True))[1]
     assert int(lb.cum_rows[-1]) == (new | (np.arange(12) == 0)).sum()
