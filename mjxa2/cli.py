@@ -33,7 +33,8 @@ def add_physics_options(p: argparse.ArgumentParser) -> None:
                    help="gripper tasks: finger position-actuator gain, N/m (default 300)")
     p.add_argument("--finger-pad", type=float, default=None, metavar="DX",
                    help="gripper tasks: two capsules per finger at x = ±DX m, a pad wide "
-                        "along x (default: one capsule)")
+                        "along x; 0: one capsule (default: 0.0125 for the A2 tasks, the "
+                        "authors' 0.025 m pads; one capsule for the UOF tasks)")
     p.add_argument("--physics-impl", default="auto", metavar="IMPL",
                    help="gripper tasks: jax (MJX-JAX), warp (MuJoCo Warp) or auto (the "
                         "default: warp on an NVIDIA GPU when warp-lang is installed, else jax); "
@@ -67,8 +68,8 @@ def physics_options(args, task: str, prog: str) -> dict | None:
         fail(prog, f"--substeps must be >= 1, got {args.substeps}")
     if kp is not None and not kp > 0:
         fail(prog, f"--finger-kp must be > 0 (N/m), got {kp}")
-    if pad is not None and not 0 < pad <= 0.03:
-        fail(prog, f"--finger-pad must be in (0, 0.03] m, got {pad}")
+    if pad is not None and not 0 <= pad <= 0.03:
+        fail(prog, f"--finger-pad must be in [0, 0.03] m (0: one capsule per finger), got {pad}")
     if loop is not None and loop not in scene.SOLVER_LOOPS:
         fail(prog, f"unknown --solver-loop {loop!r}; valid: {', '.join(scene.SOLVER_LOOPS)}")
     try:

@@ -89,7 +89,7 @@ def test_bad_input(capsys, argv, match):
     (["hac", "--grid", "sample=1,0"], "hac has no option segments"),
     (["uof", "--substeps", "0"], "--substeps must be >= 1"),
     (["uof", "--finger-kp", "0"], "--finger-kp must be > 0"),
-    (["uof", "--finger-pad", "0.05"], "--finger-pad must be in (0, 0.03]"),
+    (["uof", "--finger-pad", "0.05"], "--finger-pad must be in [0, 0.03]"),
     (["hac", "--solver", "2"], "--solver takes IT/LS"),
     (["uof", "--solver-loop", "scan"], "valid: while, fixed"),
 ])
