@@ -91,6 +91,9 @@ THESIS_EPOCHS = {"grid_door_key_15": 30, "grid_door_key_25": 50, "grid_door_key_
 
 # Settings that may differ between a run and its resumption.
 _RESUMABLE = {"epochs", "checkpoint_every", "quiet", "resume", "out"}
+# what a run recorded before these RunConfig fields existed ran with
+_LEGACY_RUN = {"presample": True, "buffer_count": "slots", "sampling": "rows", "terminal": "env",
+               "her_future_from": 1}
 
 
 def validate(args) -> dict:
@@ -200,26 +203,9 @@ def resolve_out(args, config: dict) -> Path:
     cli.check_out("train.py", out)
     has_run = (out / io.CONFIG).exists()
     if args.resume:
-        if not has_run or not io.has_checkpoint(out):
-            fail(f"--resume: no run with a checkpoint in {out}")
-        try:
-            old = io.load_config(out)
-        except io.RunFileError as e:
-            fail(str(e))
-        cli.keep_recorded_impl(config, old, getattr(args, "physics_impl", "auto"))
-        if "env" in old:      # the task as the run recorded it (cli.make_env)
-            config["env"] = old["env"]
-        if "agent_config" in old:   # checked against this code's agent in main()
-            config["agent_config"] = old["agent_config"]
-        old.get("run", {}).setdefault("presample", True)   # older configs lack it: always on
-        for k, v in (("buffer_count", "slots"), ("sampling", "rows"), ("terminal", "env"),
-                     ("her_future_from", 1)):   # a run recorded without them had these
-            old.get("run", {}).setdefault(k, v)
-        diff = sorted(k for k in set(old) | set(config)
-                      if k not in _RESUMABLE and k not in ("env", "agent_config", "versions")
-                      and io.to_jsonable(old.get(k)) != io.to_jsonable(config.get(k)))
-        if diff:
-            fail(f"--resume: {out} holds a different run (differs in: {', '.join(diff)})")
+        cli.check_resumed_config("train.py", out, config, args.physics_impl,
+                                 _RESUMABLE | {"env", "agent_config", "versions"},
+                                 legacy=_LEGACY_RUN)
     elif has_run or (out.exists() and any(out.iterdir())):
         fail(f"{out} already holds a run; choose another --out or pass --resume")
     return out

@@ -110,6 +110,35 @@ def keep_recorded_impl(config: dict, old: dict, requested: str) -> dict:
     return config
 
 
+def check_resumed_config(prog: str, out, config: dict, physics_impl: str, ignore,
+                         legacy: dict | None = None) -> dict:
+    """``--resume``: the run's recorded ``config.json``, read before anything is compiled.
+    ``config`` (this command line's) takes the recorded physics (:func:`keep_recorded_impl`),
+    task (``env``) and agent configs; ``legacy`` fills the recorded ``run`` entries a run made
+    before they existed lacks (the values it ran with). Exits 2 with one line where the run
+    files are missing or damaged, or where the two differ in a key other than ``ignore``.
+    Returns the recorded config."""
+    from mjxa2 import io
+
+    if not io.has_checkpoint(out) or not (out / io.CONFIG).exists():
+        fail(prog, f"--resume: no run with a checkpoint in {out}")
+    try:
+        old = io.load_config(out)
+    except io.RunFileError as e:
+        fail(prog, str(e))
+    keep_recorded_impl(config, old, physics_impl)
+    for key in ("env", "agent_config"):     # the task and agent as the run recorded them
+        if key in old:
+            config[key] = old[key]
+    for k, v in (legacy or {}).items():
+        old.get("run", {}).setdefault(k, v)
+    diff = sorted(k for k in set(old) | set(config) if k not in ignore
+                  and io.to_jsonable(old.get(k)) != io.to_jsonable(config.get(k)))
+    if diff:
+        fail(prog, f"--resume: {out} holds a different run (differs in: {', '.join(diff)})")
+    return old
+
+
 def run_config(config: dict):
     """The ``loop.RunConfig`` of an A2 run's ``config.json`` (its ``run`` entry)."""
     import dataclasses

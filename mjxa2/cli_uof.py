@@ -346,20 +346,8 @@ def main(argv=None, experiment: str = "uof") -> int:
         out = Path(args.out)
         cli.check_out(f"train.py {experiment}", out)
         if args.resume:
-            if not io.has_checkpoint(out) or not (out / io.CONFIG).exists():
-                fail(f"--resume: no run with a checkpoint in {out}")
-            try:
-                old = io.load_config(out)
-            except io.RunFileError as e:
-                fail(str(e))
-            cli.keep_recorded_impl(config, old, getattr(args, "physics_impl", "auto"))
-            if "env" in old:      # the task as the run recorded it (cli.make_env)
-                config["env"] = old["env"]
-            diff = sorted(k for k in set(old) | set(config) if k not in _RESUMABLE
-                          and k not in ("env", "versions")
-                          and io.to_jsonable(old.get(k)) != io.to_jsonable(config.get(k)))
-            if diff:
-                fail(f"--resume: {out} holds a different run (differs in: {', '.join(diff)})")
+            cli.check_resumed_config(f"train.py {experiment}", out, config, args.physics_impl,
+                                     _RESUMABLE | {"env", "versions"})
         elif out.exists() and any(out.iterdir()):
             fail(f"{out} already holds a run; choose another --out or pass --resume")
 
