@@ -1,6 +1,10 @@
 #!/usr/bin/env python
 """Short A/B: one epoch of test_loop's short schedule (15 cycles x 16 episodes, 160 updates),
-GridDoorKey-15 DQN, eta 0.75 (ad), seeds 0,1; each row reverts one item to the old rule."""
+GridDoorKey-15 DQN, eta 0.75 (ad), seeds 0,1; each row reverts one item to the old rule. One JSON line per row,
+printed and appended to OUT_DIR/results.jsonl:
+
+    python experiments/ab_a2_short.py OUT_DIR [ROW ...]
+"""
 import dataclasses, json, sys, time
 import jax, numpy as np
 import envs_mjx
@@ -18,7 +22,13 @@ rows = {"new (all authors')": ({}, {}),
         "revert sampling": ({"sampling": "rows"}, {}),
         "revert future_from": ({"her_future_from": 1}, {}),
         "revert terminal": ({"terminal": "env"}, {})}
-only = sys.argv[1:] or list(rows)
+from pathlib import Path  # noqa: E402
+
+if len(sys.argv) < 2:
+    sys.exit(__doc__)
+out = Path(sys.argv[1])
+out.mkdir(parents=True, exist_ok=True)
+only = sys.argv[2:] or list(rows)
 ms = sweep.members([0, 1], {}, {"eta": 0.75, "tau_s": 0.3, "lr": 1e-3, "variant": "ad"})
 keys, hp = sweep.member_inputs(ms)
 for name in only:
@@ -28,5 +38,8 @@ for name in only:
     t0 = time.time()
     _, m = epoch(init(keys, hp))
     sub = np.asarray(m["subgoal_success"])
-    print(json.dumps({"row": name, "key": sub[:, 0].round(3).tolist(), "door": sub[:, 1].round(3).tolist(),
-                      "success": np.asarray(m["success"]).round(3).tolist(), "s": round(time.time() - t0)}), flush=True)
+    line = json.dumps({"row": name, "key": sub[:, 0].round(3).tolist(), "door": sub[:, 1].round(3).tolist(),
+                       "success": np.asarray(m["success"]).round(3).tolist(), "s": round(time.time() - t0)})
+    print(line, flush=True)
+    with open(out / "results.jsonl", "a") as f:
+        f.write(line + "\n")

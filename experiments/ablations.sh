@@ -5,7 +5,7 @@
 #   tau : variant adae, τ_S ∈ {0.1, 0.3, 0.5, 0.7, 0.9, 1.0}                 (Fig. 4.8; τ_S = 1 is
 #         "without Polyak averaging" of Fig. 4.7: S is then the latest evaluation alone, Eq. 4.7)
 #   SEEDS=3 EPOCHS=50 TIMEOUT=500 ABL="grid_door_key_25:dqn:eta grid_door_key_25:dqn:tau" \
-#     bash bench/ablations.sh runs/ablations
+#     bash experiments/ablations.sh runs/ablations
 # Then: python eval.py runs/ablations/<run> --figure <png>
 set -uo pipefail
 OUT_DIR=${1:-runs/ablations}

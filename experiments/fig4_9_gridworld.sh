@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Thesis Fig. 4.9 (gridworld panels) on one GPU: DQN on TASK, SEEDS seeds, thesis schedule,
 # vanilla / ad / adae as three programs side by side (each vmaps its seeds), then eval.py.
-#   TASK=grid_door_key_25 EPOCHS=50 SEEDS=5 bash bench/fig4_9_gridworld.sh OUT_DIR
+#   TASK=grid_door_key_25 EPOCHS=50 SEEDS=5 bash experiments/fig4_9_gridworld.sh OUT_DIR
 set -euo pipefail
 OUT_DIR=${1:-runs/fig4_9}
 TASK=${TASK:-grid_door_key_25}

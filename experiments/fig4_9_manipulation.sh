@@ -6,8 +6,8 @@
 # pick PAIRS that can finish. Re-running continues every run from its last checkpoint up to
 # EPOCHS (capped at the task's thesis epochs), so a long schedule can be run as back-to-back
 # ≤ 10-minute calls on a warm machine:
-#   EPOCHS=4 bash bench/fig4_9_manipulation.sh runs/fig4_9    # first call
-#   EPOCHS=8 bash bench/fig4_9_manipulation.sh runs/fig4_9    # next call, same machine
+#   EPOCHS=4 bash experiments/fig4_9_manipulation.sh runs/fig4_9    # first call
+#   EPOCHS=8 bash experiments/fig4_9_manipulation.sh runs/fig4_9    # next call, same machine
 # Then: python eval.py runs/fig4_9/* --panels --figure fig4_9.png [--select eta=0.75 --select tau_s=0.3]
 set -euo pipefail
 # PYTHON: the interpreter (default python3 from PATH; the tests pass their own)

@@ -3,7 +3,7 @@
 # (HOOKS/data), the SLM, HM and CM policies trained and evaluated on it (HOOKS/slm|hm|cm), GAP
 # and MAGF on CM's labels. ARGS_DATA / ARGS_POLICY / ARGS_GAP: train.py gam options per stage
 # (sizes; the defaults are the thesis scale). Stages already done are skipped (resumable).
-#   HOOKS="2C 3C" ARGS_DATA="--scenes 512" ARGS_POLICY="--steps 2e5" bash bench/gam_tables.sh runs/gam
+#   HOOKS="2C 3C" ARGS_DATA="--scenes 512" ARGS_POLICY="--steps 2e5" bash experiments/gam_tables.sh runs/gam
 # Then: python eval.py runs/gam/*/slm runs/gam/*/hm runs/gam/*/cm --gam --figure gam.png
 set -uo pipefail
 OUT_DIR=${1:-runs/gam}

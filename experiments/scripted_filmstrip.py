@@ -1,7 +1,7 @@
 """Filmstrip of the scripted controllers: six frames of one episode per MJX task, from the reset to
 the first step at the final goal, the goal drawn as translucent targets.
 
-    python bench/scripted_filmstrip.py [--out docs/figures/scripted_tasks.png]
+    python experiments/scripted_filmstrip.py [--out DIR]   (writes DIR/scripted_tasks.png; default docs/figures)
 """
 
 import argparse
@@ -38,10 +38,12 @@ def strip(task: str, seed: int = 3) -> np.ndarray:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", default=str(ROOT / "docs" / "figures" / "scripted_tasks.png"))
+    p.add_argument("--out", default=str(ROOT / "docs" / "figures"), help="output folder")
     a = p.parse_args()
-    Image.fromarray(np.concatenate([strip(t) for t in TASKS], axis=0)).save(a.out, optimize=True)
-    print("wrote", a.out)
+    path = Path(a.out) / "scripted_tasks.png"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(np.concatenate([strip(t) for t in TASKS], axis=0)).save(path, optimize=True)
+    print("wrote", path)
     return 0
 
 

@@ -2,7 +2,7 @@
 # Thesis ch. 5 figures on one GPU: each experiment one program (seeds × grid), the programs side
 # by side; re-running continues every run from its checkpoint up to EPOCHS (capped at the
 # task's thesis epochs), so long schedules run as back-to-back ≤ 10-minute calls:
-#   EPOCHS=20 bash bench/uof_figures.sh runs/uof      # first call; EPOCHS=40 … next call
+#   EPOCHS=20 bash experiments/uof_figures.sh runs/uof      # first call; EPOCHS=40 … next call
 # Experiments (RUNS to pick some): fig5_4 (task 2, η ∈ {0, .25, .5, .75, 1} with AE, and η 0.75
 # without AE: Fig. 5.4, 5.5, and the task-2 UOF curves of Fig. 5.8 and universal ones of 5.9, in
 # one program), fig5_7 (task 2, separate training), fig5_8_uof1/hac1/hac2 (UOF vs HAC, tasks 1,

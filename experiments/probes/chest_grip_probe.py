@@ -7,14 +7,14 @@ checkpoint, greedy (test-policy) episodes:
   ‖tip − block‖, its z part, |x| and |y| parts — the fingers close along y — and the finger
   width); and while it is in force, the
   policy's mean finger action, the share of its steps with a finger action ≤ −0.3 (what a
-  straight lift needs to hold the block, ``bench/chest_lift_physics.py``), the share with the
+  straight lift needs to hold the block, ``experiments/probes/chest_lift_physics.py``), the share with the
   block between the fingers (‖tip − block‖ < 0.02, width < 0.036) and the highest the block
   gets above the table;
 * **handoff** — the scripted controller until *pick* is achieved (a firm grasp, finger action
   −1), then the policy with the third subgoal for ``--steps`` steps: the same numbers, and the
   episodes whose block is still held at the end and those that achieve the third subgoal.
 
-    python bench/chest_grip_probe.py RUN [--episodes 30] [--steps 20] [--out FILE.json]
+    python experiments/probes/chest_grip_probe.py RUN [--episodes 30] [--steps 20] [--out FILE.json]
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import json
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402

@@ -15,13 +15,13 @@ settings:
 * **off_centre_grasp** — the fingers put around the resting block with the tip ``dx`` off its
   centre along x (across the closing direction, 0 … 2 cm) or ``dz`` above it (0 … 2 cm): the
   *pick* subgoal's 0.03 threshold admits such grasps, and trained policies make them
-  (``bench/chest_grip_probe.py``); closed 3 steps (finger action −1 or −0.6), then 4 steps
+  (``experiments/probes/chest_grip_probe.py``); closed 3 steps (finger action −1 or −0.6), then 4 steps
   straight up at z action 1: the episodes whose block is ≥ 0.03 m up and still where it was
   grasped (within 0.015 m relative to the tip).
 
 A setting ``…+padDX`` gives each finger two capsules at x = ±DX (``train.py --finger-pad DX``).
 
-    python bench/chest_lift_physics.py [--settings default,6:2/4,pad0.0125] [--envs 48]
+    python experiments/probes/chest_lift_physics.py [--settings default,6:2/4,pad0.0125] [--envs 48] [--out DIR]
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import json
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -157,7 +157,7 @@ def main(argv=None) -> int:
                    help="comma-separated: default, SUBSTEPS:IT/LS, kpKP, padDX, or parts "
                         "joined by + (e.g. 6:2/4+pad0.0125)")
     p.add_argument("--envs", type=int, default=48)
-    p.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
+    p.add_argument("--out", default="runs/probes", help="output folder")
     a = p.parse_args(argv)
     try:
         settings = {setting: setting_of(setting) for setting in a.settings.split(",")}

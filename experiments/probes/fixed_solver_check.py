@@ -3,8 +3,8 @@ For each task and solver setting, the scripted controller's episodes under MJX's
 under the fixed-trip-count loop: the largest |Δqpos| over every step, bitwise equality, solved
 episodes, and the wall of one jitted rollout each (CPU: a hint only; the loop is for the GPU).
 
-    python bench/fixed_solver_check.py [--tasks block_stack,chest_push,chest_pick_and_place,uof_task1]
-                                       [--settings 4/8,2/4] [--envs 8] [--out bench/results]
+    python experiments/probes/fixed_solver_check.py [--tasks block_stack,chest_push,chest_pick_and_place,uof_task1]
+                                       [--settings 4/8,2/4] [--envs 8] [--out DIR]
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -49,7 +49,7 @@ def main(argv=None) -> int:
     p.add_argument("--tasks", default="block_stack,chest_push,chest_pick_and_place,uof_task1")
     p.add_argument("--settings", default="4/8,2/4", help="iterations/ls_iterations list")
     p.add_argument("--envs", type=int, default=8)
-    p.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
+    p.add_argument("--out", default="runs/probes", help="output folder")
     a = p.parse_args(argv)
     try:
         settings = [scene.parse_solver(x) for x in a.settings.split(",")]

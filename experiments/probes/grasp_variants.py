@@ -3,7 +3,7 @@ the tip's drop over 50 zero-action steps; block 0 grasped 0 / 1.25 / 1.5 cm off 
 lifted, held: its rise, largest turn, the tip's drop while holding it), one JSON line per
 setting (docs/ab_physics.md).
 
-    python bench/grasp_variants.py ["SETTING|SETTING..."]
+    python experiments/probes/grasp_variants.py ["SETTING|SETTING..."]
 """
 
 import dataclasses
@@ -11,7 +11,7 @@ import json
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import tests.conftest  # noqa: E402,F401  (CPU, the compile cache, -O0, as the test runs it)
 import envs_mjx  # noqa: E402

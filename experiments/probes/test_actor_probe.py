@@ -4,7 +4,7 @@ in ``agents/ddpg_her_ta2.py``), ours with the online actor. For every member of 
 checkpoint, the epoch's greedy tests (``loop.make_evaluate``: final goal, demonstration chain,
 each subgoal alone) with each actor, on the same episodes (one key).
 
-    python bench/test_actor_probe.py RUN [RUN ...] [--test-episodes 30] [--seed 0] [--out FILE.json]
+    python experiments/probes/test_actor_probe.py RUN [RUN ...] [--test-episodes 30] [--seed 0] [--out FILE.json]
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import json
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402

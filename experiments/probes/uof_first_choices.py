@@ -1,5 +1,5 @@
 """Which subtask the greedy high level of a UOF run picks first, and how often it never
-switches: ``python bench/uof_first_choices.py RUN [--episodes 30] [--seed 7]``.
+switches: ``python experiments/probes/uof_first_choices.py RUN [--episodes 30] [--seed 7]``.
 
 Runs the run's test rollout (greedy, the end-subtask goal, no demonstrations) from its
 checkpoint, per member, and prints the histogram of the first high-level choice over the
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 
 def main(argv=None) -> int:

@@ -19,7 +19,8 @@ stacking task under the default physics and under ``--substeps`` / ``--solver`` 
   — straight and diagonal lifts with weak finger actions −0.3 … 0 (a trained option relaxes its
   fingers towards the goal width, the block's own: action 0, no squeeze).
 
-    python bench/uof_place_physics.py [--task uof_task1] [--settings default,6:2/4,kp1000] [--envs 48]
+    python experiments/probes/uof_place_physics.py [--task uof_task1] [--settings default,6:2/4,kp1000] [--envs 48]
+                                          [--out DIR]
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import json
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -183,7 +184,7 @@ def main(argv=None) -> int:
     p.add_argument("--settings", default="default,6:2/4",
                    help="comma-separated: default, SUBSTEPS:IT/LS, kpKP, SUBSTEPS:IT/LS+kpKP")
     p.add_argument("--envs", type=int, default=48)
-    p.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
+    p.add_argument("--out", default="runs/probes", help="output folder")
     a = p.parse_args(argv)
     try:
         settings = {setting: physics(setting) for setting in a.settings.split(",")}

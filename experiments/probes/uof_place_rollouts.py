@@ -1,5 +1,5 @@
 """How a UOF run's option does on *place* in its own training episodes:
-``python bench/uof_place_rollouts.py RUN [--physics default|6:2/4|kp1000] [--greedy]``.
+``python experiments/probes/uof_place_rollouts.py RUN [--physics default|6:2/4|kp1000] [--greedy]``.
 
 From the run's checkpoint, each member's demonstrated training rollout (every episode follows
 the chain grasp → place → end, end goal only) with the run's low-level exploration (AE from
@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 HELD = 0.015    # tip − block farther than this from where grasp was achieved: off the fingers

@@ -1,5 +1,5 @@
 """What the option segments of a UOF run's training episodes are made of:
-``python bench/uof_segments.py RUN [--episodes 64] [--seed 0] [--member 0]``.
+``python experiments/probes/uof_segments.py RUN [--episodes 64] [--seed 0] [--member 0]``.
 
 From the run's checkpoint, one member's demonstrated training rollout (every episode follows
 its abstract demonstration, no exploration noise), with each episode's high-level goal sampled
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 
 def main(argv=None) -> int:
