@@ -12,7 +12,7 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(ROOT / ".jax_cache"))
 # 13 min 52 s with XLA's default and 10 min 7 s with this on the same 2-core machine.
 # Subprocesses (the CLI and bench tests) inherit it. Set XLA_FLAGS yourself to override.
 os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
-# the scripts the tests run (bench/*.sh) call $PYTHON: this interpreter, with its packages,
+# the scripts the tests run (experiments/*.sh) call $PYTHON: this interpreter, with its packages,
 # whether or not its virtualenv is activated
 os.environ.setdefault("PYTHON", sys.executable)
 sys.path.insert(0, str(ROOT))

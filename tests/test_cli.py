@@ -558,7 +558,7 @@ def test_fig4_9_manipulation_script_resumes_in_chunks(tmp_path):
     runs = tmp_path / "runs"
     log = runs / "grid_door_key_15-dqn.log"
     for epochs in (1, 2):
-        r = subprocess.run(["bash", str(ROOT / "bench" / "fig4_9_manipulation.sh"), str(runs)],
+        r = subprocess.run(["bash", str(ROOT / "experiments" / "fig4_9_manipulation.sh"), str(runs)],
                            env=dict(env, EPOCHS=str(epochs)), cwd=ROOT, capture_output=True,
                            text=True, timeout=900)
         assert r.returncode == 0, r.stderr[-1000:] + (log.read_text()[-2000:] if log.exists()

@@ -320,13 +320,13 @@ def test_separated_high_level_policies_keep_one_buffer_per_outcome_and_learn():
 
 
 def test_place_probe_tells_placed_dropped_and_never_lifted_episodes():
-    """bench/uof_place_rollouts.py's classifier on three hand-made episodes (block 1 moved by
+    """experiments/probes/uof_place_rollouts.py's classifier on three hand-made episodes (block 1 moved by
     option 1 = place): placed after a lift, lifted then fallen out below the fingers back onto
     the table, never lifted from a grasp 1 cm high."""
     import sys
     from pathlib import Path
     from types import SimpleNamespace
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments" / "probes"))
     from uof_place_rollouts import classify
 
     E, T, rest, up = 3, 5, 0.16 + 0.025, 0.22
@@ -370,10 +370,10 @@ def test_place_probe_tells_placed_dropped_and_never_lifted_episodes():
 
 
 def test_place_probe_physics_settings_round_trip_and_reject_bad_ones():
-    """bench/uof_place_physics.py's setting strings ↔ a run config's ``physics``."""
+    """experiments/probes/uof_place_physics.py's setting strings ↔ a run config's ``physics``."""
     import sys
     from pathlib import Path
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments" / "probes"))
     from uof_place_physics import main, physics, setting_of
 
     assert physics("default") is None and setting_of(None) == "default"
