@@ -15,7 +15,7 @@ trained policy (the first seed/member of its checkpoint) headless with MuJoCo an
 another stacking task of the same shapes without further training (thesis 5.5.4).
 
 ``python eval.py GAM_RUN [...] --gam`` prints and draws thesis Fig. 6.6 / 6.7 from
-``train.py gam`` runs (:mod:`mjxa2.gam_report`), and the DQNs' training curves beside them
+``train.py gam`` runs (:mod:`mjxa2.gam.report`), and the DQNs' training curves beside them
 (``FIGURE_training.png``).
 """
 
@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mjxa2 import cli
+from mjxa2.cli import common as cli
 
 MISSING = "missing:"   # a run argument "missing:TITLE": an empty panel holding its place (--panels)
 
@@ -37,7 +37,7 @@ def curves_of(run_dir: Path, metric: str = "success", epochs: int | None = None)
     """One curve per grid point of a run: label, epochs, success[epochs, seeds], cap.
     ``metric`` picks the per-member metric drawn as "success" (e.g. ``low_success`` of a UOF
     run: the option on the demonstrated chains); ``epochs``: its first epochs only."""
-    from mjxa2 import io
+    from mjxa2.core import io
 
     cfg, rows = io.load_config(run_dir), io.load_metrics(run_dir)
     rows = [r for r in rows if epochs is None or r["epoch"] <= epochs]
@@ -158,7 +158,7 @@ def check_run(run: Path, gam: bool = False) -> None:
     """Read every text file of ``run`` that the command uses, before anything is compiled:
     ``config.json`` and ``metrics.jsonl`` (a GAM run: ``metrics.json`` and
     ``policy_metrics.jsonl``); exit 2 with one line naming the damaged file."""
-    from mjxa2 import io
+    from mjxa2.core import io
 
     try:
         io.load_config(run)
@@ -175,8 +175,8 @@ def check_run(run: Path, gam: bool = False) -> None:
 
 def check_checkpoint(run: Path, template) -> None:
     """Exit 2 with one line where ``run``'s checkpoint does not fit ``template`` or is damaged
-    (:func:`mjxa2.io.check_checkpoint`: its headers only, nothing compiled)."""
-    from mjxa2 import io
+    (:func:`mjxa2.core.io.check_checkpoint`: its headers only, nothing compiled)."""
+    from mjxa2.core import io
 
     try:
         io.check_checkpoint(run, template)
@@ -192,7 +192,8 @@ def run_env(cfg: dict):
 def load_uof_run(run: Path):
     """A UOF run's checkpoint for a probe: ``(cfg, env, state, task, low, high, loop_cfg)``,
     the persistent compilation cache on."""
-    from mjxa2 import cli_uof, io
+    from mjxa2.cli import uof as cli_uof
+    from mjxa2.core import io
 
     cli.use_compilation_cache()
     cfg = io.load_config(run)
@@ -215,7 +216,8 @@ def test_on(args) -> int:
     checkpoint on another stacking task of the same shapes, without further training — thesis
     5.5.4's zero-shot test of the task 1 / 2 agents on RBS 1 / 2 (random block sizes). Prints
     success per member and writes ``RUN/test_on_<task>.json``."""
-    from mjxa2 import cli_uof, io
+    from mjxa2.cli import uof as cli_uof
+    from mjxa2.core import io
 
     import envs_mjx
     target = cli_uof.task_name(args.test_on)
@@ -244,7 +246,7 @@ def test_on(args) -> int:
     cli.use_compilation_cache()
     import jax
 
-    from mjxa2 import hac, uof
+    from mjxa2.uof import hac, framework as uof
     for run, cfg, env in jobs:
         state = io.load_checkpoint(run, cli_uof.template(cfg, env))
         n = args.test_episodes or cfg["run"]["test_episodes"]
@@ -287,9 +289,9 @@ def test_on(args) -> int:
 
 def video(args) -> int:
     """``--video``: greedy test episodes of the run's first member, rendered into a GIF."""
-    from mjxa2 import render  # first: sets MUJOCO_GL / EGL_PLATFORM before mujoco is imported
+    from mjxa2.core import render  # first: sets MUJOCO_GL / EGL_PLATFORM before mujoco is imported
 
-    from mjxa2 import io
+    from mjxa2.core import io
 
     if len(args.runs) != 1:
         fail(f"--video takes one run, got {len(args.runs)}")
@@ -348,7 +350,7 @@ def video(args) -> int:
 def memory(args) -> int:
     """``--memory``: bytes of parameters (with optimiser state and targets) and of replay per
     level and per member, from the run's real state pytree (thesis Table 5.3)."""
-    from mjxa2 import io, memory as mem
+    from mjxa2.core import io, memory as mem
 
     cli.use_compilation_cache()
     import jax
@@ -361,7 +363,7 @@ def memory(args) -> int:
         n = len(cfg["members"])
         one = lambda tree: jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), tree)
         if cfg.get("experiment") in ("uof", "hac"):
-            from mjxa2 import cli_uof
+            from mjxa2.cli import uof as cli_uof
             st = one(cli_uof.template(cfg, env))
             high = ("high level (DDPG, subgoals)" if cfg["experiment"] == "hac" else
                     "high level (separated Qs)" if cli_uof.cfg_sep(cfg) else
@@ -370,7 +372,7 @@ def memory(args) -> int:
             entries = {low: {"params": st.low, "replay": st.low_buffer},
                        high: {"params": st.high, "replay": st.high_buffer}}
         else:
-            from mjxa2 import loop, sweep
+            from mjxa2.a2 import loop, sweep
             from mjxa2.agents import make as make_agent
             agent = make_agent(cfg["agent"], env)
             init, _ = loop.vmapped(env, agent, cli.run_config(cfg))
@@ -382,7 +384,7 @@ def memory(args) -> int:
 
 
 def gam(args) -> int:
-    from mjxa2 import gam_report
+    from mjxa2.gam import report as gam_report
     runs = [gam_report.load(Path(r)) for r in args.runs]
     if not any(r["recorded"] or r["filter"] for r in runs):
         fail("the GAM runs have no policy or filter results yet")
@@ -450,7 +452,7 @@ def main(argv=None) -> int:
     if args.test_on is None and (args.test_episodes is not None or args.test_seed != 0):
         p.error("--test-episodes / --test-seed need --test-on TASK")
 
-    from mjxa2 import io
+    from mjxa2.core import io
 
     missing = [r for r in args.runs if r.startswith(MISSING)]
     if missing and not args.panels:

@@ -16,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-from mjxa2 import cli
+from mjxa2.cli import common as cli
 
 EXPERIMENTS = ("a2", "uof", "hac", "gam")
 DEFAULT_TASK, DEFAULT_EPOCHS = "grid_door_key_15", 12
@@ -99,7 +99,8 @@ _LEGACY_RUN = {"presample": True, "buffer_count": "slots", "sampling": "rows", "
 def validate(args) -> dict:
     """Check everything that can be checked without compiling; return the run config."""
     import envs_mjx
-    from mjxa2 import a2, explore, replay, sweep
+    from mjxa2.a2 import demos as a2, sweep
+    from mjxa2.core import explore, replay
     from mjxa2.agents import AGENTS
 
     if args.experiment not in EXPERIMENTS:
@@ -112,12 +113,12 @@ def validate(args) -> dict:
         fail(f"unknown variant {args.variant!r}; valid variants: {', '.join(a2.VARIANTS)}")
     if args.success_average not in explore.AVERAGES:
         fail(f"unknown --success-average {args.success_average!r}; valid: {', '.join(explore.AVERAGES)}")
-    from mjxa2.loop import SUBGOAL_EVALS
+    from mjxa2.a2.loop import SUBGOAL_EVALS
     if args.subgoal_eval not in SUBGOAL_EVALS:
         fail(f"unknown --subgoal-eval {args.subgoal_eval!r}; valid: {', '.join(SUBGOAL_EVALS)}")
     if args.her not in replay.STRATEGIES:
         fail(f"unknown --her {args.her!r}; valid: {', '.join(replay.STRATEGIES)}")
-    from mjxa2.loop import BUFFER_COUNTS, TERMINALS
+    from mjxa2.a2.loop import BUFFER_COUNTS, TERMINALS
     for flag, value, valid in (("--buffer-count", args.buffer_count, BUFFER_COUNTS),
                                ("--sampling", args.sampling, replay.SAMPLINGS),
                                ("--terminal", args.terminal, TERMINALS)):
@@ -192,7 +193,7 @@ make_env = cli.make_env
 
 def resolve_out(args, config: dict) -> Path:
     """The run directory; refuses to overwrite a run or to resume nothing (exit 2)."""
-    from mjxa2 import io
+    from mjxa2.core import io
 
     if args.out is None:
         if args.resume:
@@ -223,10 +224,10 @@ def main(argv=None) -> int:
     started = time.monotonic()   # --time-limit counts from here
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] in (["uof"], ["hac"]):
-        from mjxa2 import cli_uof
+        from mjxa2.cli import uof as cli_uof
         return cli_uof.main(argv[1:], argv[0])
     if argv[:1] == ["gam"]:
-        from mjxa2 import cli_gam
+        from mjxa2.cli import gam as cli_gam
         return cli_gam.main(argv[1:])
     args = build_parser().parse_args(argv)
     config = validate(args)
@@ -238,7 +239,8 @@ def main(argv=None) -> int:
     from tqdm import tqdm
 
     import envs_mjx
-    from mjxa2 import io, loop, sweep
+    from mjxa2.core import io
+    from mjxa2.a2 import loop, sweep
     from mjxa2.agents import make as make_agent
 
     env = make_env(config)
@@ -310,7 +312,7 @@ def main(argv=None) -> int:
             if overflows:
                 tqdm.write(f"WARNING: the physics ran out of contact room in {overflows} episodes "
                            f"of epoch {epoch + 1} (MuJoCo Warp dropped contacts; those episodes "
-                           f"were dropped as faults): envs_mjx.scene.physics_capacity "
+                           f"were dropped as faults): envs_mjx.gripper.scene.physics_capacity "
                            f"underestimates this scene")
             if stop.end_epoch(out, state, epoch + 1, config["epochs"], config["checkpoint_every"]):
                 break

@@ -4,7 +4,7 @@ GridDoorKey-15 DQN, eta 0.75 (ad), seeds 0,1; each row reverts one item to the o
 import dataclasses, json, sys, time
 import jax, numpy as np
 import envs_mjx
-from mjxa2 import loop, sweep
+from mjxa2.a2 import loop, sweep
 from mjxa2.agents import dqn
 
 env = envs_mjx.make("grid_door_key_15")

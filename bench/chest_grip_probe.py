@@ -31,7 +31,9 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from envs_mjx.core import where_batch  # noqa: E402
-from mjxa2 import cli, io, loop  # noqa: E402
+from mjxa2.cli import common as cli  # noqa: E402
+from mjxa2.core import io  # noqa: E402
+from mjxa2.a2 import loop  # noqa: E402
 
 PICK, ABOVE = 1, 2
 TABLE_Z = 0.175     # a block's centre on the table

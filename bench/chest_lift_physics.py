@@ -38,7 +38,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from envs_mjx.core import where_batch  # noqa: E402
-from mjxa2 import cli  # noqa: E402
+from mjxa2.cli import common as cli  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from uof_place_physics import physics  # noqa: E402

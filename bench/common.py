@@ -10,7 +10,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from mjxa2 import loop, sweep
+from mjxa2.a2 import loop, sweep
 
 
 def timed_epochs(env, agent, cfg: loop.RunConfig, seeds: int, epochs: int = 1) -> dict:
@@ -60,5 +60,5 @@ def with_impl(env_cfg_scene, impl: str, worlds: int):
     """A task's scene config on physics ``impl`` (jax | warp | auto), sized for ``worlds``."""
     import dataclasses
 
-    from envs_mjx import scene
+    from envs_mjx.gripper import scene
     return dataclasses.replace(env_cfg_scene, impl=scene.resolve_impl(impl), worlds=worlds)

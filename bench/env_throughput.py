@@ -12,7 +12,7 @@ moved to the same targets (the solver's work depends on the motion) — the phys
 states, run ``--steps`` control steps in one ``lax.scan`` (random actions, drawn beforehand so
 that neither side pays for the RNG), and are timed after compilation, best of 3.
 ``--impl``: the physics implementations to time, each on the same scenes (MuJoCo Warp's data
-sized for the batch, :func:`envs_mjx.scene.physics_capacity`); every record names its ``impl``,
+sized for the batch, :func:`envs_mjx.gripper.scene.physics_capacity`); every record names its ``impl``,
 the commit, and ``overflowed_worlds`` — worlds whose physics ran out of contact room in either
 run (a record with any is no measurement: the physics dropped contacts; the run then fails).
 Writes ``env_throughput_<card>.json``: a list of records.
@@ -35,7 +35,7 @@ from mujoco import mjx  # noqa: E402
 
 import envs_mjx  # noqa: E402
 from bench.common import commit, with_impl  # noqa: E402
-from envs_mjx import scene  # noqa: E402
+from envs_mjx.gripper import scene  # noqa: E402
 
 MJX_TASKS = ("block_stack", "chest_push", "chest_pick_and_place")
 

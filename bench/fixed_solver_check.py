@@ -1,4 +1,4 @@
-"""Does ``SceneConfig.solver_loop="fixed"`` (:mod:`envs_mjx.fixed_solver`) give MJX's physics?
+"""Does ``SceneConfig.solver_loop="fixed"`` (:mod:`envs_mjx.gripper.fixed_solver`) give MJX's physics?
 For each task and solver setting, the scripted controller's episodes under MJX's while loop and
 under the fixed-trip-count loop: the largest |Δqpos| over every step, bitwise equality, solved
 episodes, and the wall of one jitted rollout each (CPU: a hint only; the loop is for the GPU).
@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 
 import envs_mjx  # noqa: E402
 from bench.common import card_name  # noqa: E402
-from envs_mjx import scene  # noqa: E402
+from envs_mjx.gripper import scene  # noqa: E402
 
 
 def rollout(env, n):

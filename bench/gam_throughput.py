@@ -30,8 +30,8 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from bench.common import card_name  # noqa: E402
-from mjxa2 import gam_data  # noqa: E402
-from mjxa2.cli_gam import HOOKS  # noqa: E402
+from mjxa2.gam import data as gam_data  # noqa: E402
+from mjxa2.cli.gam import HOOKS  # noqa: E402
 
 
 def _timed(fn, *args):

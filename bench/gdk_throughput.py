@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 
 import envs_mjx  # noqa: E402
 from bench.common import timed_epochs  # noqa: E402
-from mjxa2 import loop  # noqa: E402
+from mjxa2.a2 import loop  # noqa: E402
 from mjxa2.agents import dqn  # noqa: E402
 
 

@@ -15,7 +15,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import tests.conftest  # noqa: E402,F401  (CPU, the compile cache, -O0, as the test runs it)
 import envs_mjx  # noqa: E402
-from envs_mjx import scene  # noqa: E402
+from envs_mjx.gripper import scene  # noqa: E402
 from tests.test_blocks import OFFSETS, OLD_SCENE, grasp_probe  # noqa: E402
 
 A2 = scene.A2_SCENE

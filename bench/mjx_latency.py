@@ -21,7 +21,7 @@ import jax.numpy as jnp  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
 import envs_mjx  # noqa: E402
-from envs_mjx import scene  # noqa: E402
+from envs_mjx.gripper import scene  # noqa: E402
 
 p = argparse.ArgumentParser()
 p.add_argument("--batch", default="16,512")
@@ -32,7 +32,7 @@ p.add_argument("--steps", type=int, default=50)
 p.add_argument("--label", default="baseline")
 p.add_argument("--impl", default="jax", help="jax | warp (MuJoCo Warp; needs warp-lang)")
 p.add_argument("--solver-loop", default="while", choices=scene.SOLVER_LOOPS,
-               help="MJX's while loop or envs_mjx.fixed_solver's fixed-trip-count loop")
+               help="MJX's while loop or envs_mjx.gripper.fixed_solver's fixed-trip-count loop")
 a = p.parse_args()
 cfg = scene.SceneConfig(iterations=a.iterations, ls_iterations=a.ls_iterations, unroll=a.unroll,
                         impl=a.impl, solver_loop=a.solver_loop)

@@ -11,7 +11,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from mjxa2 import render  # noqa: E402  (first: headless GL settings before mujoco)
+from mjxa2.core import render  # noqa: E402  (first: headless GL settings before mujoco)
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402

@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 
 import envs_mjx  # noqa: E402
 from bench.common import commit  # noqa: E402
-from envs_mjx import scene  # noqa: E402
+from envs_mjx.gripper import scene  # noqa: E402
 
 
 def solved(env, n, seed=0):

@@ -20,7 +20,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mjxa2 import cli, io, loop  # noqa: E402
+from mjxa2.cli import common as cli  # noqa: E402
+from mjxa2.core import io  # noqa: E402
+from mjxa2.a2 import loop  # noqa: E402
 
 KEYS = ("success", "subgoal_success", "direct_subgoal_success", "direct_mean_success",
         "authors_subgoal_success", "authors_mean_success")

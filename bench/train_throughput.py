@@ -36,7 +36,9 @@ import numpy as np  # noqa: E402
 
 import envs_mjx  # noqa: E402
 from bench.common import commit, timed_epochs, with_impl  # noqa: E402
-from mjxa2 import agents, cli, loop  # noqa: E402
+from mjxa2 import agents  # noqa: E402
+from mjxa2.cli import common as cli  # noqa: E402
+from mjxa2.a2 import loop  # noqa: E402
 
 THESIS_EPOCHS = {"block_stack": 101, "chest_push": 31, "chest_pick_and_place": 51}
 
@@ -80,7 +82,7 @@ def main(argv=None) -> int:
     p.add_argument("--substeps", type=int, default=None, help="physics steps per control step")
     p.add_argument("--solver", default=None, metavar="IT/LS", help="solver / line-search iterations")
     p.add_argument("--solver-loop", default=None, metavar="LOOP",
-                   help="while (MJX's, the default) or fixed (envs_mjx.fixed_solver)")
+                   help="while (MJX's, the default) or fixed (envs_mjx.gripper.fixed_solver)")
     p.add_argument("--no-split", action="store_true", help="skip the collection-only program")
     p.add_argument("--no-presample", action="store_true",
                    help="draw each update's mini-batch inside the update scan (RunConfig.presample)")
@@ -92,7 +94,7 @@ def main(argv=None) -> int:
     if a.agent not in ("ddpg", "sac"):
         print(f"unknown agent {a.agent!r}; valid: ddpg, sac", file=sys.stderr)
         return 2
-    from envs_mjx import scene
+    from envs_mjx.gripper import scene
     try:
         solver = None if a.solver is None else scene.parse_solver(a.solver)
         physics = scene.with_physics(envs_mjx.default_config(a.task).scene, a.substeps, solver,

@@ -27,7 +27,7 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=7)
     args = p.parse_args(argv)
     import eval as ev
-    from mjxa2 import uof
+    from mjxa2.uof import framework as uof
     import jax
     import jax.numpy as jnp
 

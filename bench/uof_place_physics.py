@@ -35,8 +35,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from envs_mjx import scene  # noqa: E402
-from mjxa2 import cli  # noqa: E402
+from envs_mjx.gripper import scene  # noqa: E402
+from mjxa2.cli import common as cli  # noqa: E402
 
 GRIPS = (-1.0, -0.6)
 DZ = (0.0, 0.01, 0.015, 0.0175, 0.02, 0.025)   # lift: the tip above the block centre at the grasp

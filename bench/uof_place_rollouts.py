@@ -53,7 +53,7 @@ def classify(out, env, place: int, block: int) -> dict:
     """Per-episode place outcome of one member's rollout ``out`` (arrays, (E, T, ...)); with
     ``obs_all`` (the stacking observation: gripper 8, then 16 per block with its quaternion at
     6:10) also the moved block's tilt."""
-    from envs_mjx import scene
+    from envs_mjx.gripper import scene
 
     option, achieved = np.asarray(out["option"]), np.asarray(out["achieved"])
     ag = np.asarray(out["ag_all"])[:, 1:]                   # m_L after each step
@@ -158,7 +158,8 @@ def main(argv=None) -> int:
     import eval as ev
     import jax
     import jax.numpy as jnp
-    from mjxa2 import cli, cli_uof, uof
+    from mjxa2.cli import common as cli, uof as cli_uof
+    from mjxa2.uof import framework as uof
     from uof_place_physics import physics, setting_of
 
     try:

@@ -27,7 +27,7 @@ def main(argv=None) -> int:
     p.add_argument("--member", type=int, default=0)
     args = p.parse_args(argv)
     import eval as ev
-    from mjxa2 import uof
+    from mjxa2.uof import framework as uof
     import jax
     import jax.numpy as jnp
 

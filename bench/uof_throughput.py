@@ -25,7 +25,8 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs_mjx  # noqa: E402
-from mjxa2 import cli, hac, uof  # noqa: E402
+from mjxa2.cli import common as cli  # noqa: E402
+from mjxa2.uof import hac, framework as uof  # noqa: E402
 from mjxa2.agents import ddpg, giol  # noqa: E402
 
 

@@ -15,7 +15,7 @@ Besides ``reset(key)`` / ``step(state, action)`` every task provides pure, vmapp
 * ``physics_fault(state)``: whether a (stepped) state is broken — by default any leaf of
   ``state.obs`` non-finite or beyond ±``fault_limit``; simulator tasks also check their
   ``qpos``/``qvel``. The training loop freezes a faulted env at its last good state, drops the
-  episode from the replay buffer and counts it (``mjxa2.loop``).
+  episode from the replay buffer and counts it (``mjxa2.a2.loop``).
 
 HER only needs the first two on stored data, so relabelling never touches the simulator.
 """

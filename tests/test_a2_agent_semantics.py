@@ -59,7 +59,7 @@ def test_dqn_inputs_are_raw_unless_normalize(normalize):
 
 
 def _batch(obs, goal):
-    from mjxa2.replay import Transition
+    from mjxa2.core.replay import Transition
     n = obs.shape[0]
     return Transition(obs=obs, action=jnp.zeros(n, jnp.int32), reward=-jnp.ones(n),
                       next_obs=obs, goal=goal, discount=jnp.ones(n))
@@ -70,7 +70,7 @@ def test_sac_tunes_alpha_itself_by_default(param):
     """The authors' Adam step moves α by the learning rate (first Adam step = lr·sign); on
     log α it moves α by exp(±lr) − 1 instead."""
     from mjxa2.agents import sac
-    from mjxa2.replay import Transition
+    from mjxa2.core.replay import Transition
     lr = 0.1
     a = sac.make_sac(5, 3, 2, sac.SACConfig(learning_rate=lr, alpha_param=param))
     st = a.init(jax.random.PRNGKey(0))

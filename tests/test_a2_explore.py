@@ -5,7 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjxa2 import a2, explore
+from mjxa2.a2 import demos as a2
+from mjxa2.core import explore
 
 
 def test_demo_mask_follows_the_authors_code():

@@ -11,7 +11,8 @@ import jax
 import pytest
 
 import envs_mjx
-from mjxa2 import agents, loop
+from mjxa2 import agents
+from mjxa2.a2 import loop
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjxa2 import replay
+from mjxa2.core import replay
 from tests.test_replay import G, T, decode, make_episodes, reward_fn
 
 

@@ -11,9 +11,10 @@ import pytest
 from flax import struct
 
 from envs_mjx.core import GoalEnv, State
-from mjxa2 import explore, loop, sweep
+from mjxa2.core import explore
+from mjxa2.a2 import loop, sweep
 from mjxa2.agents import ddpg, sac
-from mjxa2.replay import Transition
+from mjxa2.core.replay import Transition
 
 MAKERS = {"ddpg": ddpg.make_ddpg, "sac": sac.make_sac}
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import envs_mjx
-from envs_mjx import scene
+from envs_mjx.gripper import scene
 
 N = 8
 
@@ -106,7 +106,7 @@ def test_physics_fault_flags_corrupted_state(env, scripted):
 
 
 def test_fixed_solver_loop_gives_the_same_physics(env, scripted):
-    """``SceneConfig.solver_loop="fixed"`` (:mod:`envs_mjx.fixed_solver`: MJX's solver iterations
+    """``SceneConfig.solver_loop="fixed"`` (:mod:`envs_mjx.gripper.fixed_solver`: MJX's solver iterations
     as a loop of known trip count) gives the scripted rollout of MJX's own while loop — the
     same states at every step up to float noise (bit for bit on the CPU when written) — and
     leaves MJX's solver as it was outside its trace."""
@@ -114,7 +114,7 @@ def test_fixed_solver_loop_gives_the_same_physics(env, scripted):
 
     from mujoco.mjx._src import solver as mjx_solver
 
-    from envs_mjx import fixed_solver
+    from envs_mjx.gripper import fixed_solver
 
     original = mjx_solver.solve
     fixed = envs_mjx.make("block_stack", scene=dataclasses.replace(env.scene, solver_loop="fixed"))

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import envs_mjx
-from envs_mjx import chest, scene
+from envs_mjx.gripper import chest, scene
 
 N = 8
 SIZES = {"chest_push": (7, 3, 0.12), "chest_pick_and_place": (8, 4, 0.10)}

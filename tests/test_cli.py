@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import eval as eval_cli  # noqa: E402
 import train  # noqa: E402
-from mjxa2 import cli  # noqa: E402
+from mjxa2.cli import common as cli  # noqa: E402
 
 TINY = ["--cycles", "2", "--episodes", "4", "--updates-per-cycle", "8", "--test-episodes", "4",
         "--buffer", "4000", "--seeds", "1", "--quiet"]
@@ -98,7 +98,7 @@ def test_uof_bad_input(capsys, argv, match):
 
 
 def test_uof_physics_options_reach_the_env():
-    from mjxa2 import cli, cli_uof
+    from mjxa2.cli import common as cli, uof as cli_uof
 
     config = cli_uof.validate(cli_uof.build_parser().parse_args(
         ["--task", "2", "--substeps", "6", "--solver", "2/4"]))
@@ -128,7 +128,7 @@ def test_uof_goal_and_row_rules_are_member_parameters():
     as the authors' code; batches by segment unless --sample-by transitions);
     configs written before
     the rules were per member read as the code that wrote them."""
-    from mjxa2 import cli_uof
+    from mjxa2.cli import uof as cli_uof
 
     parse = lambda argv: cli_uof.validate(cli_uof.build_parser().parse_args(argv))
     config = parse(["--grid", "trivial=0,1", "--also", "sample=0", "--seeds", "2"])
@@ -206,7 +206,7 @@ def strip(rows):
 
 
 def test_resume_matches_straight_run(tmp_path, capsys, monkeypatch):
-    from mjxa2 import io
+    from mjxa2.core import io
 
     straight, split = tmp_path / "straight", tmp_path / "split"
     assert train.main(TINY + ["--epochs", "4", "--out", str(straight)]) == 0
@@ -252,7 +252,8 @@ def test_time_limit_stops_before_an_epoch_that_would_overrun_it(tmp_path):
     """--time-limit: stop (and checkpoint) after the last epoch whose successor, judged by the
     latest epoch's duration and checkpoint save time, would end past the limit. The default job
     (default task and epochs) has a limit of its own, that any --time-limit replaces."""
-    from mjxa2 import cli, io
+    from mjxa2.cli import common as cli
+    from mjxa2.core import io
 
     limit = lambda argv: train.time_limit(train.build_parser().parse_args(argv))
     assert limit([]) == limit(["--resume"]) == train.DEFAULT_JOB_TIME_LIMIT < 600
@@ -301,7 +302,7 @@ def test_checkpoint_file_round_trip_and_mismatch(tmp_path):
     state of another shape or leaf set is refused by the leaf's path."""
     import jax
     import jax.numpy as jnp
-    from mjxa2 import io
+    from mjxa2.core import io
 
     state = {"w": jnp.arange(6.0).reshape(2, 3), "key": jax.random.PRNGKey(3), "n": 7,
              "done": jnp.array([True, False])}
@@ -325,7 +326,8 @@ def test_a_signal_during_a_checkpoint_save_lets_the_save_finish(tmp_path, monkey
     """A stop signal that arrives while a checkpoint is being written (the backstop SIGINT of a
     device call) no longer aborts the save: the checkpoint lands and the run stops after it; a
     second signal outside a save still interrupts at once."""
-    from mjxa2 import cli, io
+    from mjxa2.cli import common as cli
+    from mjxa2.core import io
 
     said = []
     stop = cli.StopAtEpochEnd(say=said.append, clock=lambda: 0.0)
@@ -348,7 +350,7 @@ def test_uof_run_stops_at_its_time_limit_and_resumes(tmp_path, capsys):
     checkpoint after it and stops; --resume continues it to its last epoch; --also adds a
     grid point, which eval.py --select picks; eval.py --test-on tests the policies zero-shot on
     RBS 1 and refuses tasks of other shapes and non-UOF runs."""
-    from mjxa2 import io
+    from mjxa2.core import io
 
     run = tmp_path / "uof"
     tiny = ["uof", "--task", "1", "--cycles", "1", "--episodes", "2", "--updates", "2",
@@ -398,7 +400,7 @@ def test_hac_run_reports_the_every_goal_tests(tmp_path, capsys):
     """``train.py hac`` end to end on task 1 (one tiny epoch): its tests of every subtask's
     goal (⌈2 / 3⌉ = 1 episode per goal) reach the epoch line and metrics.jsonl; eval.py
     --test-on rbs1 tests its checkpoint zero-shot on RBS 1."""
-    from mjxa2 import io
+    from mjxa2.core import io
 
     run = tmp_path / "hac"
     assert train.main(["hac", "--task", "1", "--cycles", "1", "--episodes", "2", "--updates", "2",

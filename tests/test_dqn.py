@@ -4,9 +4,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjxa2 import normalizer
+from mjxa2.core import normalizer
 from mjxa2.agents import dqn
-from mjxa2.replay import Transition
+from mjxa2.core.replay import Transition
 
 
 def batch(key, n=128, discount=0.0):
@@ -43,7 +43,7 @@ def test_probe_q_values_terminal():
 
 
 def agent_q(agent, state, b):
-    from mjxa2.nets import QNetwork
+    from mjxa2.core.nets import QNetwork
     x = jnp.concatenate([b.obs, b.goal], -1)   # raw inputs unless config.normalize
     if agent.config.normalize:
         x = normalizer.normalize(state.norm, x)

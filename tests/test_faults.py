@@ -11,7 +11,7 @@ import pytest
 from flax import struct
 
 from envs_mjx.core import GoalEnv, State
-from mjxa2 import loop, sweep
+from mjxa2.a2 import loop, sweep
 from mjxa2.agents import ddpg
 
 CFG = loop.RunConfig(cycles=2, episodes=4, updates_per_cycle=4, batch_size=16,

@@ -1,12 +1,12 @@
 """The GAM grasp data set and the ``train.py gam`` pipeline (CPU): bad input exits with code 2
-and one line before any compilation; :func:`mjxa2.gam_data.record`'s bookkeeping (settled
+and one line before any compilation; :func:`mjxa2.gam.data.record`'s bookkeeping (settled
 scenes, held grasps, the padded stability batches, counts) on stand-in programs, its file read
 back by numpy alone; the real stability program keeps a held grasp and drops a missed one from
 their restart states (thesis 6.4.1).
 
 A real tiny ``record`` (2 scenes) compiles five MJX programs, about 50 s cold on 2 cores, over
 this file's budget: its pieces are tested here, the whole by the smoke run in
-:mod:`mjxa2.cli_gam`'s docstring."""
+:mod:`mjxa2.cli.gam`'s docstring."""
 
 import json
 import subprocess
@@ -19,8 +19,9 @@ import numpy as np
 import pytest
 
 import train
-from envs_mjx import hooks
-from mjxa2 import cli_gam, gam_data, grasping
+from envs_mjx.hooks import hook_scene as hooks
+from mjxa2.cli import gam as cli_gam
+from mjxa2.gam import data as gam_data, grasping
 
 ROOT = str(__import__("pathlib").Path(__file__).resolve().parents[1])
 R = np.sqrt(0.5)
@@ -223,7 +224,7 @@ def test_record_keeps_held_stable_grasps_of_settled_scenes(tmp_path):
     path = tmp_path / "grasps.npz"
     conf = gam_data.dataset_config("2C", N, cfg, 0)
     gam_data.save(path, arrays, conf, counts)
-    code = ("import sys, json; from mjxa2 import gam_data; "
+    code = ("import sys, json; from mjxa2.gam import data as gam_data; "
             f"a, c, n = gam_data.load({str(path)!r}); "
             "assert 'mujoco' not in sys.modules and 'jax' not in sys.modules; "
             "print(json.dumps({'shapes': {k: list(v.shape) for k, v in a.items()}, "

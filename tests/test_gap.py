@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from envs_mjx.hook_manip import Grasp, HookManip, Outcome
-from mjxa2 import gap
+from envs_mjx.hooks.hook_manip import Grasp, HookManip, Outcome
+from mjxa2.gam import gap
 
 
 def test_auc_matches_hand_values():
@@ -50,7 +50,7 @@ def test_gap_learns_the_consequences_of_synthetic_grasps():
     assert err < 0.5 * np.mean(np.abs(held.movement - held.movement.mean()))
 
 
-# --- Algorithm 3 (mjxa2.magf) on a stand-in task ------------------------------------------------
+# --- Algorithm 3 (mjxa2.gam.magf) on a stand-in task ------------------------------------------------
 class _Toy:
     """Episodes decided by the grasp value v = ``grasp.data``: separated when the policy picks
     action 1 and v > 0, dropped when v < −0.5, the others move by |v| / 10."""
@@ -81,7 +81,7 @@ def _toy_setup(n=64):
 
 
 def test_algorithm3_equals_running_only_the_kept_grasps():
-    from mjxa2 import magf
+    from mjxa2.gam import magf
     _, grasps, x, cfg, params, policy = _toy_setup()
     toy = _Toy()
     run = jax.jit(magf.make_algorithm3(toy, policy, cfg, batch_size=16))
@@ -112,7 +112,8 @@ def test_filter_stage_runs_the_policy_on_the_held_out_grasps(tmp_path, monkeypat
 
     from flax import serialization
 
-    from mjxa2 import cli_gam, gam_data
+    from mjxa2.cli import gam as cli_gam
+    from mjxa2.gam import data as gam_data
     arrays, grasps, x, cfg, params, policy = _toy_setup()
     toy = _Toy()
     monkeypatch.setattr(cli_gam, "_task", lambda out, actions: (None, toy, arrays, None))

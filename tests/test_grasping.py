@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from envs_mjx import hooks
-from envs_mjx.scene import TABLE_Z
-from mjxa2 import grasping
+from envs_mjx.hooks import hook_scene as hooks
+from envs_mjx.gripper.scene import TABLE_Z
+from mjxa2.gam import grasping
 
 R = np.sqrt(0.5)
 FLAT = np.array([R, -R, 0.0, 0.0])          # lying flat, arms along +y

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import envs_mjx
-from envs_mjx.grid_door_key import FORWARD, TURN_LEFT, TURN_RIGHT, GridState
+from envs_mjx.gridworld.grid_door_key import FORWARD, TURN_LEFT, TURN_RIGHT, GridState
 
 
 @pytest.fixture(scope="module")

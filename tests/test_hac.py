@@ -10,7 +10,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_uof import PointChain, assert_restores_as_the_same_program  # noqa: E402
 
-from mjxa2 import hac, uof  # noqa: E402
+from mjxa2.uof import hac, framework as uof  # noqa: E402
 from mjxa2.agents import ddpg  # noqa: E402
 
 

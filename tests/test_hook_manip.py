@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from envs_mjx import hook_manip as hm
-from envs_mjx import hooks
-from envs_mjx.scene import FINGER_MAX, TABLE_Z
-from mjxa2 import gam
+from envs_mjx.hooks import hook_manip as hm
+from envs_mjx.hooks import hook_scene as hooks
+from envs_mjx.gripper.scene import FINGER_MAX, TABLE_Z
+from mjxa2.gam import policy as gam
 from mjxa2.agents import gam_dqn
-from mjxa2.replay import Transition
+from mjxa2.core.replay import Transition
 
 R = np.sqrt(0.5)
 FLAT = np.array([R, -R, 0.0, 0.0])      # −90° about x: the hook lies flat, arms along +y

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from envs_mjx import hooks
-from envs_mjx.scene import TABLE_Z
+from envs_mjx.hooks import hook_scene as hooks
+from envs_mjx.gripper.scene import TABLE_Z
 
 N = 4
 R = np.sqrt(0.5)

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 import envs_mjx
-from mjxa2 import io, loop, replay, sweep
+from mjxa2.core import io, replay
+from mjxa2.a2 import loop, sweep
 from mjxa2.agents import dqn
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -108,7 +109,7 @@ def test_sharded_over_four_cpu_devices():
     code = f"""
 import sys; sys.path.insert(0, {str(ROOT)!r})
 import jax, numpy as np, envs_mjx
-from mjxa2 import loop, sweep
+from mjxa2.a2 import loop, sweep
 from mjxa2.agents import dqn
 assert jax.device_count() == 4
 env = envs_mjx.make('grid_door_key_15')

@@ -16,9 +16,9 @@ import pytest
 from mujoco import mjx
 
 import envs_mjx
-from envs_mjx import scene
+from envs_mjx.gripper import scene
 from envs_mjx.core import where_batch
-from mjxa2 import cli
+from mjxa2.cli import common as cli
 
 ROOT = Path(__file__).resolve().parents[1]
 GRIPPER_TASKS = ("chest_push", "chest_pick_and_place", "block_stack", "uof_task1")

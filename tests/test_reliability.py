@@ -114,7 +114,7 @@ def test_resume_refuses_a_damaged_checkpoint(capsys, run, damage, match):
         ck.write_bytes(b"")
     elif damage == "old_format":      # the leaves alone, in tree order (no header of paths)
         import jax
-        from mjxa2 import io
+        from mjxa2.core import io
         state = io.load_checkpoint(run, _template(run))
         with open(ck, "wb") as f:
             for leaf in jax.tree.leaves(state):
@@ -126,7 +126,9 @@ def test_resume_refuses_a_damaged_checkpoint(capsys, run, damage, match):
 
 
 def _template(run: Path):
-    from mjxa2 import cli, io, loop
+    from mjxa2.cli import common as cli
+    from mjxa2.core import io
+    from mjxa2.a2 import loop
     from mjxa2.agents import make
 
     cfg = io.load_config(run)
@@ -207,7 +209,7 @@ def test_uof_and_gam_refuse_damaged_files_and_paths(capsys, tmp_path):
     uof = ["uof", "--task", "1", "--cycles", "1", "--episodes", "2", "--updates", "2",
            "--test-episodes", "2", "--buffer", "2000", "--seeds", "1", "--quiet", "--out", str(run)]
     refused(capsys, train.main, uof + ["--resume"], "config.json: not valid JSON", run)
-    from mjxa2 import cli_uof
+    from mjxa2.cli import uof as cli_uof
     config = cli_uof.validate(cli_uof.build_parser().parse_args(uof[1:]))
     (run / "config.json").write_text(json.dumps(config))
     refused(capsys, train.main, uof + ["--resume"], "checkpoint.npys: not an mjxa2 checkpoint", run)
@@ -255,7 +257,7 @@ def test_a_checkpoint_restores_by_tree_path(tmp_path):
     silently; a renamed leaf is refused, naming it."""
     import jax.numpy as jnp
     from flax import struct
-    from mjxa2 import io
+    from mjxa2.core import io
 
     @struct.dataclass
     class Old:
@@ -284,7 +286,7 @@ def test_a_checkpoint_restores_by_tree_path(tmp_path):
 def test_atomic_writes_leave_the_old_file_when_a_write_fails(tmp_path, monkeypatch):
     """A write that dies part-way (here: raises after some bytes) leaves the previous file
     byte-identical and no temporary file; appending a metrics row rewrites the file whole."""
-    from mjxa2 import io
+    from mjxa2.core import io
 
     io.save_config(tmp_path, {"a": 1})
     io.append_metrics(tmp_path, {"epoch": 1, "x": 0.5})
@@ -336,7 +338,7 @@ def test_sigkill_during_a_checkpoint_write_and_an_epoch_then_resume_is_exact(don
     the epoch-1 checkpoint whole; resumed and killed again at a random moment of its next
     epoch (after its second, within an epoch's time), then resumed to the end, it has the
     uninterrupted run's metrics bit for bit."""
-    from mjxa2 import io
+    from mjxa2.core import io
 
     run = tmp_path / "killed"
     tmp = run / (io.CHECKPOINT + ".tmp")

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from mjxa2 import render  # noqa: I001  (before envs_mjx: MUJOCO_GL / EGL_PLATFORM defaults)
+from mjxa2.core import render  # noqa: I001  (before envs_mjx: MUJOCO_GL / EGL_PLATFORM defaults)
 import envs_mjx
 
 ROOT = Path(__file__).resolve().parents[1]

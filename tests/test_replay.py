@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjxa2 import replay
+from mjxa2.core import replay
 
 T, G = 10, 2
 
@@ -159,7 +159,7 @@ def test_capacity_is_in_transitions():
 def test_dropped_episode_has_no_row_and_is_never_sampled():
     """A dropped episode (length 0, e.g. a physics fault) gets no trajectory row from
     ``a2.episode_rows``, and the rows of its neighbours are all that sampling sees."""
-    from mjxa2 import a2
+    from mjxa2.a2 import demos as a2
     idx, goals = jnp.array([0, 0, 1, 1, 2, 2, 2, 2, 2, 2]), jnp.ones((T, G))
     start, end, goal, n = a2.episode_rows(idx, goals, jnp.int32(0), 3)
     assert int(n) == 0 and not np.any(start) and not np.any(end) and not np.any(goal)

@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 import envs_mjx
-from envs_mjx import scene, stacking
-from mjxa2 import uof
+from envs_mjx.gripper import scene, stacking
+from mjxa2.uof import framework as uof
 
 RBS = (0.015, 0.035)
 #: rollout key -> (task, config overrides, envs)

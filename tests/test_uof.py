@@ -4,7 +4,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjxa2 import io, replay, uof
+from mjxa2.core import io, replay
+from mjxa2.uof import framework as uof
 
 
 def test_segment_rows_of_a_hand_made_episode():
@@ -57,7 +58,7 @@ def test_segment_her_never_relabels_across_an_option_boundary():
 
 
 def test_memory_table_counts_the_real_bytes():
-    from mjxa2 import memory
+    from mjxa2.core import memory
     params = {"w": jnp.zeros((256, 256)), "b": jnp.zeros(256)}
     buf = replay.init(1000, 10, 5, 2, 3)
     assert memory.tree_bytes(params) == (256 * 256 + 256) * 4
@@ -265,7 +266,8 @@ def test_eval_memory_of_a_uof_run_counts_its_buffers(tmp_path, capsys):
     root = Path(__file__).resolve().parents[1]
     _sys.path.insert(0, str(root))
     import eval as eval_cli
-    from mjxa2 import cli_uof, io
+    from mjxa2.cli import uof as cli_uof
+    from mjxa2.core import io
     args = cli_uof.build_parser().parse_args(["--task", "1", "--seeds", "2", "--buffer", "5000"])
     io.save_config(tmp_path, cli_uof.validate(args))
     assert eval_cli.main([str(tmp_path), "--memory"]) == 0
@@ -519,7 +521,7 @@ def test_uof_cli_value_rules_default_to_the_authors_and_old_configs_keep_theirs(
     on task 4, where a fixed −25 clipped before); a config written without the rule keys
     builds the rules it ran with (high −T, low −25, HER future, bootstrap at goals and the time
     limit, online nets). Bad values exit with code 2 and one line."""
-    from mjxa2 import cli, cli_uof
+    from mjxa2.cli import common as cli, uof as cli_uof
 
     config = cli_uof.validate(cli_uof.build_parser().parse_args(["--task", "4"]))
     env = cli.make_env(config)

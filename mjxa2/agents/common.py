@@ -9,7 +9,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from mjxa2 import normalizer
+from mjxa2.core import normalizer
 
 
 @dataclasses.dataclass(frozen=True)

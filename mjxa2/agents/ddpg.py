@@ -14,10 +14,10 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from mjxa2 import explore, normalizer
+from mjxa2.core import explore, normalizer
 from mjxa2.agents import common
-from mjxa2.nets import DeterministicActor, TwinCritic
-from mjxa2.replay import Transition
+from mjxa2.core.nets import DeterministicActor, TwinCritic
+from mjxa2.core.replay import Transition
 
 
 @dataclasses.dataclass(frozen=True)

@@ -5,7 +5,7 @@ of both ``Q_j(s, a)`` against it (summed over the twins), Adam 1e-4, the target 
 copy of the online ones every ``target_period`` = 1000 updates, ε-greedy on ``min_j Q_j`` with ε
 linear from 1.0 to 0.05 over 50000 env steps, random actions for the first 2000 (warm-up)
 steps, one update per env step, 256×3 ReLU MLPs, batch 128, γ 0.99 (the loop is
-:mod:`mjxa2.gam`).
+:mod:`mjxa2.gam.policy`).
 
 Choices not in the thesis: the smooth-L1 loss (as the chapter-4 DQN, :mod:`mjxa2.agents.dqn`), no
 target clipping (returns lie in about [−12, 10]); observations are normalised by running
@@ -23,9 +23,9 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from mjxa2 import explore, normalizer
-from mjxa2.nets import QNetwork
-from mjxa2.replay import Transition
+from mjxa2.core import explore, normalizer
+from mjxa2.core.nets import QNetwork
+from mjxa2.core.replay import Transition
 
 
 @dataclasses.dataclass(frozen=True)

@@ -10,7 +10,7 @@ value upon arrival (Eq. 5.4), with the min of the twin target networks for ``q̃
     y = clip(r_H + γ d ũ, −50, 0)                                 (Eq. 5.5, target clipped)
 
 ``d`` is the transition's bootstrap mask: 0 at the training episode's time limit in the UOF loop
-(the authors' ``1 − time_done``, :class:`mjxa2.uof.UOFConfig`), 1 elsewhere.
+(the authors' ``1 − time_done``, :class:`mjxa2.uof.framework.UOFConfig`), 1 elsewhere.
 
 smooth-L1 loss of both heads, Adam 1e-3, Polyak τ 0.1 after every gradient step; ε-greedy
 decayed exponentially per episode from 1.0 towards 0.02 with β_ε = 30000 episodes (the
@@ -27,9 +27,9 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from mjxa2 import explore, normalizer
+from mjxa2.core import explore, normalizer
 from mjxa2.agents import common
-from mjxa2.nets import QNetwork
+from mjxa2.core.nets import QNetwork
 
 
 @dataclasses.dataclass(frozen=True)

@@ -2,25 +2,25 @@
 
 :func:`record` runs the recording pipeline of 6.4.1 on a hook task:
 
-1. ``n_scenes`` dropped hook piles (:meth:`envs_mjx.hooks.HookScene.generate`, vmapped over
+1. ``n_scenes`` dropped hook piles (:meth:`envs_mjx.hooks.hook_scene.HookScene.generate`, vmapped over
    ``chunk`` scenes per program); the scenes still moving after the settle time are dropped;
-2. each scene's point cloud (:func:`mjxa2.grasping.point_cloud`) and its ``grasps_per_scene``
-   = 10 best antipodal grasps (:func:`mjxa2.grasping.antipodal_grasps`);
+2. each scene's point cloud (:func:`mjxa2.gam.grasping.point_cloud`) and its ``grasps_per_scene``
+   = 10 best antipodal grasps (:func:`mjxa2.gam.grasping.antipodal_grasps`);
 3. each valid grasp executed (:meth:`HookScene.grasp`); it is *held* when both fingers touch one
-   hook (:meth:`envs_mjx.hook_manip.HookManip.held`), and that hook is the grasped one (read from
+   hook (:meth:`envs_mjx.hooks.hook_manip.HookManip.held`), and that hook is the grasped one (read from
    the simulation, not from the generator, which knows nothing of hooks);
 4. the held grasps' restart states gathered on the host and run through the stability test
    (:meth:`HookManip.stable`: each of the 12 CM actions once from the grasp state), in fixed-size
    padded batches of ``stab_chunk`` (one compiled program); the stable ones are kept;
-5. the 256-d feature of every kept grasp (:func:`mjxa2.grasping.features`) from a PointNet
-   trained self-supervised (:func:`mjxa2.grasping.train_encoder`, ``encoder_steps``) on the
+5. the 256-d feature of every kept grasp (:func:`mjxa2.gam.grasping.features`) from a PointNet
+   trained self-supervised (:func:`mjxa2.gam.grasping.train_encoder`, ``encoder_steps``) on the
    clouds of the first chunk (its first ``encoder_scenes``, settled or not: one compiled shape):
    clouds of the data set itself, but not all of them (16384 points per scene are not kept
    across chunks).
 
 Per kept grasp the data set holds the restart state (``qpos``, ``qvel``, ``mocap_pos``,
 ``mocap_quat``, ``ctrl``, ``qacc_warmstart``: :func:`grasp_states` rebuilds the
-:class:`envs_mjx.hook_manip.Grasp` with ``mjx.forward``; the stability test ran on exactly this
+:class:`envs_mjx.hooks.hook_manip.Grasp` with ``mjx.forward``; the stability test ran on exactly this
 rebuilt state), the grasp pose (``tip``, ``rot``, ``quat``), ``hook``, ``width``, ``score``,
 ``feature`` and ``scene`` (its scene's index). :func:`save` writes a compressed ``.npz`` whose
 ``config`` entry is the generation config as a JSON string, ``counts`` likewise;
@@ -82,8 +82,8 @@ class RecordConfig:
 
 
 def _configs(task: str, cfg: RecordConfig):
-    from envs_mjx import hook_manip, hooks
-    from mjxa2 import grasping
+    from envs_mjx.hooks import hook_manip, hook_scene as hooks
+    from mjxa2.gam import grasping
 
     or_ = lambda v, d: v if v else d
     hc = hooks.HookConfig()
@@ -118,10 +118,10 @@ def restore(scene, state: dict):
 
 
 def grasp_states(scene, data: dict, index=None):
-    """The batched :class:`envs_mjx.hook_manip.Grasp` of a loaded data set (rows ``index``)."""
+    """The batched :class:`envs_mjx.hooks.hook_manip.Grasp` of a loaded data set (rows ``index``)."""
     import jax
     import jax.numpy as jnp
-    from envs_mjx.hook_manip import Grasp
+    from envs_mjx.hooks.hook_manip import Grasp
 
     pick = (lambda a: a) if index is None else (lambda a: a[index])
     state = {f: jnp.asarray(pick(data[f])) for f in STATE_FIELDS}
@@ -130,11 +130,11 @@ def grasp_states(scene, data: dict, index=None):
 
 
 def restart_grasps(data: dict, index=None):
-    """The grasps of a loaded data set as a :class:`envs_mjx.hook_manip.Grasp` whose ``data`` is
+    """The grasps of a loaded data set as a :class:`envs_mjx.hooks.hook_manip.Grasp` whose ``data`` is
     the restart-state dict (72 floats per "2C" grasp, not a full ``mjx.Data``), for
     :class:`FromRestart`."""
     import jax.numpy as jnp
-    from envs_mjx.hook_manip import Grasp
+    from envs_mjx.hooks.hook_manip import Grasp
 
     pick = (lambda a: a) if index is None else (lambda a: a[index])
     return Grasp(data={f: jnp.asarray(pick(data[f])) for f in STATE_FIELDS},
@@ -142,9 +142,9 @@ def restart_grasps(data: dict, index=None):
 
 
 class FromRestart:
-    """A :class:`envs_mjx.hook_manip.HookManip` taking :func:`restart_grasps`' grasps: each
+    """A :class:`envs_mjx.hooks.hook_manip.HookManip` taking :func:`restart_grasps`' grasps: each
     episode first rebuilds its ``mjx.Data`` (:func:`restore`), so that a data set of 250000
-    grasps fits in memory. Has what :func:`mjxa2.gam.make_train` and ``label_grasps`` use."""
+    grasps fits in memory. Has what :func:`mjxa2.gam.policy.make_train` and ``label_grasps`` use."""
 
     def __init__(self, manip):
         self.manip = manip
@@ -152,12 +152,12 @@ class FromRestart:
         self.num_actions = manip.num_actions
 
     def rollout(self, grasp, policy, key):
-        from envs_mjx.hook_manip import Grasp
+        from envs_mjx.hooks.hook_manip import Grasp
         g = Grasp(data=restore(self.manip.scene, grasp.data), hook=grasp.hook)
         return self.manip.rollout(g, policy, key)
 
     def label_grasps(self, policy_fn, states, batch_size=None):
-        from envs_mjx.hook_manip import HookManip
+        from envs_mjx.hooks.hook_manip import HookManip
         return HookManip.label_grasps(self, policy_fn, states, batch_size)
 
 
@@ -166,8 +166,8 @@ def _programs(task: str, cfg: RecordConfig):
     import jax
     import jax.numpy as jnp
 
-    from envs_mjx import hook_manip, hooks
-    from mjxa2 import grasping
+    from envs_mjx.hooks import hook_manip, hook_scene as hooks
+    from mjxa2.gam import grasping
 
     hook_cfg, cam, gcfg, enc, manip_cfg = _configs(task, cfg)
     scene = hooks.HookScene(hook_cfg)

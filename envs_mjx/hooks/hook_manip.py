@@ -1,9 +1,9 @@
 """The GAM hook-disentangling manipulation task (thesis 6.3.3, Eq. 6.3; original-code-notes.md,
-"GAM"), on the scenes of :mod:`envs_mjx.hooks`. Pure, vmappable functions on a recorded grasp.
+"GAM"), on the scenes of :mod:`envs_mjx.hooks.hook_scene`. Pure, vmappable functions on a recorded grasp.
 
 An episode starts from a recorded grasp (:class:`Grasp`: an ``mjx.Data`` with the fingers closed
 on a hook, and that hook's index), takes ``T`` = 3 discrete actions, then the straight lift of
-:meth:`envs_mjx.hooks.HookScene.lift`. Action sets:
+:meth:`envs_mjx.hooks.hook_scene.HookScene.lift`. Action sets:
 
 * **CM** (12, the thesis' policy): ±x, ±y, ±z translations of d_a = 0.05 m in the world frame,
   then ±30° (δ_a) rotations about the gripper tip's local x, y, z (the tip, the grasp centre, stays
@@ -23,7 +23,7 @@ to the last step: its d_obj (the other hooks' displacement over lift and hold) a
 added to the last action's reward, which is a real termination (discount 0).
 
 Observation (thesis 6.3.3 "State"), all in the world frame shifted to the workspace centre
-:data:`envs_mjx.hooks.CENTRE`: per hook (scene order) its K keypoints (K × 3) and the quaternion of
+:data:`envs_mjx.hooks.hook_scene.CENTRE`: per hook (scene order) its K keypoints (K × 3) and the quaternion of
 its centre (4); then the gripper tip position (3) and quaternion (4), the finger width (1) and the
 grasped hook's index as a one-hot (n_hooks). "3C": 3 · (9 + 4) + 8 + 3 = 50 values.
 
@@ -35,7 +35,7 @@ Choices and deviations:
   the rotation as ``q0 ⊗ exp(f · θ/2 · axis)``, f = (i + 1)/40, then holds it ``settle_steps`` = 20
   (0.08 s): 60 steps (0.24 s) per action. The Kuka arm's joint-space motion is not modelled.
   Targets are relative to the mocap (the commanded pose), not the lagging measured tip.
-* **Table floor**: the scene's fingers pass through the table (:mod:`envs_mjx.scene`), the
+* **Table floor**: the scene's fingers pass through the table (:mod:`envs_mjx.gripper.scene`), the
   original's did not, so a −z move would push the fingers into the table and squeeze a hook lying
   on it out of the grasp (every table-top grasp then failed the stability test at −z). A
   translation therefore stops where the fingers' lowest points reach the table top (tip
@@ -67,8 +67,8 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
-from envs_mjx.hooks import CENTRE, HookScene
-from envs_mjx.scene import TABLE_Z
+from envs_mjx.hooks.hook_scene import CENTRE, HookScene
+from envs_mjx.gripper.scene import TABLE_Z
 
 ACTION_SETS = ("CM", "HM", "SLM")
 
@@ -197,7 +197,7 @@ class Episode(NamedTuple):
 
 
 class GraspLabels(NamedTuple):
-    """Per-grasp action consequences (the fields of :class:`mjxa2.gap.Labels`)."""
+    """Per-grasp action consequences (the fields of :class:`mjxa2.gam.gap.Labels`)."""
 
     separated: jax.Array
     dropped: jax.Array

@@ -1,20 +1,20 @@
 """``python train.py gam --hooks 2C|3C|4C|3C+|3S --stage data|policy|gap|filter|all --out DIR``:
 the GAM pipeline of thesis ch. 6 (Algorithm 3), one stage at a time or all four in order.
 
-* ``data``: record the grasp data set (:func:`mjxa2.gam_data.record`) → ``grasps.npz``;
-* ``policy``: the manipulation DQN (:mod:`mjxa2.gam`; ``--actions cm|hm|slm``, SLM has nothing
+* ``data``: record the grasp data set (:func:`mjxa2.gam.data.record`) → ``grasps.npz``;
+* ``policy``: the manipulation DQN (:mod:`mjxa2.gam.policy`; ``--actions cm|hm|slm``, SLM has nothing
   to train) on the recorded grasps, ``--seeds`` seeds in one program → ``policy.npys``,
   ``policy_metrics.jsonl``; a run stopped mid-way resumes from its last finished epoch
   (``policy_partial.npys``, kept until the policy is saved) when run again with the same options
-  (both :func:`mjxa2.io.save_checkpoint` files: tree paths checked on restore);
+  (both :func:`mjxa2.core.io.save_checkpoint` files: tree paths checked on restore);
 * ``gap``: every recorded grasp labelled by the greedy policy of the first seed
-  (:meth:`envs_mjx.hook_manip.HookManip.label_grasps`) → ``labels.npz`` (the policy stage's
+  (:meth:`envs_mjx.hooks.hook_manip.HookManip.label_grasps`) → ``labels.npz`` (the policy stage's
   evaluation saves them; a policy trained before that is run again here); GAP
-  (:func:`mjxa2.gap.train`) fitted on the grasps of ``1 − --test-split`` of the scenes →
+  (:func:`mjxa2.gam.gap.train`) fitted on the grasps of ``1 − --test-split`` of the scenes →
   ``gap.msgpack``; held-out AUCs of the separation / drop heads and the movement MAE;
 * ``evaluate`` (not part of ``all``): the trained policy's seeds run again from every recorded
   grasp (the Fig. 6.6 numbers the policy stage records; for policies trained before it did);
-* ``filter``: Algorithm 3 on the held-out grasps (:mod:`mjxa2.magf`, one program): GAP's
+* ``filter``: Algorithm 3 on the held-out grasps (:mod:`mjxa2.gam.magf`, one program): GAP's
   predictions, MAGF strategies I, II, III (``--y1-min``, ``--y3-max``), the first seed's greedy
   policy run from every held-out grasp, and its separation / drop / movement on the kept grasps
   against all of them, and the share discarded.
@@ -43,9 +43,9 @@ import sys
 import time
 from pathlib import Path
 
-from mjxa2 import cli
+from mjxa2.cli import common as cli
 
-HOOKS = ("2C", "3C", "4C", "3C+", "3S")         # envs_mjx.hooks.TASKS (tested to agree)
+HOOKS = ("2C", "3C", "4C", "3C+", "3S")         # envs_mjx.hooks.hook_scene.TASKS (tested to agree)
 STAGES = ("data", "policy", "gap", "filter")
 EXTRA_STAGES = ("evaluate",)                    # not part of "all"
 ACTIONS = ("cm", "hm", "slm")
@@ -216,7 +216,7 @@ def validate(args) -> dict:
 # --- run-directory helpers -----------------------------------------------------------------------
 def _json(path: Path) -> dict:
     """The JSON object in ``path`` ({} where there is none); exit 2 naming a damaged file."""
-    from mjxa2 import io
+    from mjxa2.core import io
     if not path.exists():
         return {}
     try:
@@ -230,7 +230,7 @@ def _json(path: Path) -> dict:
 
 def _rows(out: Path) -> list[dict]:
     """The policy stage's metrics rows; exit 2 naming a damaged line."""
-    from mjxa2 import io
+    from mjxa2.core import io
     try:
         return io.load_metrics(out, POLICY_METRICS)
     except io.RunFileError as e:
@@ -238,7 +238,7 @@ def _rows(out: Path) -> list[dict]:
 
 
 def _update_json(path: Path, section: str, value) -> None:
-    from mjxa2 import io
+    from mjxa2.core import io
     old = _json(path)
     old[section] = _finite(io.to_jsonable(value))
     io.write_text(path, json.dumps(old, indent=2) + "\n")
@@ -264,7 +264,7 @@ def _save_config(out: Path, config: dict, stage: str) -> None:
                                          "seed": config["seed"]}
     elif stage in STAGES:                       # evaluate uses the saved policy settings
         old[stage] = config[stage]
-    from mjxa2 import io
+    from mjxa2.core import io
     io.write_text(path, json.dumps(io.to_jsonable(old), indent=2) + "\n")
 
 
@@ -272,8 +272,8 @@ def _task(out: Path, actions: str):
     """The scene and manipulation task of the recorded data set, with action set ``actions``."""
     import dataclasses
 
-    from envs_mjx import hook_manip, hooks
-    from mjxa2 import gam_data
+    from envs_mjx.hooks import hook_manip, hook_scene as hooks
+    from mjxa2.gam import data as gam_data
 
     arrays, dcfg, _ = gam_data.load(out / GRASPS)
     rc = gam_data.RecordConfig(**{k: tuple(v) if isinstance(v, list) else v
@@ -318,7 +318,7 @@ def _split(scenes, test_split: float, seed: int):
 def stage_data(out: Path, config: dict, log) -> dict:
     import jax
 
-    from mjxa2 import gam_data
+    from mjxa2.gam import data as gam_data
     r = config["record"]
     cfg = gam_data.RecordConfig(**{k: tuple(v) if isinstance(v, list) else v
                                    for k, v in r.items()})
@@ -337,7 +337,8 @@ def stage_policy(out: Path, config: dict, log) -> dict:
     import jax
     import numpy as np
 
-    from mjxa2 import gam, gam_data, io
+    from mjxa2.gam import policy as gam, data as gam_data
+    from mjxa2.core import io
     pcfg = config["policy"]
     scene, manip, arrays, _ = _task(out, pcfg["actions"])
     t0 = time.time()
@@ -401,9 +402,9 @@ def stage_policy(out: Path, config: dict, log) -> dict:
 def save_partial(out: Path, options: dict, epochs: int, ts, wall_s: float) -> None:
     """The policy stage's whole training state (networks, optimiser, buffer, RNG) after
     ``epochs`` epochs, with the options it was trained under (policy options, seed) in its
-    header: :func:`mjxa2.io.save_checkpoint`, atomic, so a run killed at any moment (a GPU
+    header: :func:`mjxa2.core.io.save_checkpoint`, atomic, so a run killed at any moment (a GPU
     call's limit) resumes from its last epoch."""
-    from mjxa2 import io
+    from mjxa2.core import io
     io.save_checkpoint(out, ts, {"epochs": epochs, "wall_s": round(wall_s, 2),
                                  "options": options}, PARTIAL)
 
@@ -412,8 +413,8 @@ def load_partial(out: Path, options: dict, template):
     """``(epochs done, state, wall s)`` from :func:`save_partial`'s file when it was written
     under the same ``options``; else ``(0, template, 0.0)`` (a fresh start). The metrics
     file keeps the rows of the epochs done. A damaged file, or one whose tree paths, shapes
-    or dtypes differ from ``template``'s, raises :class:`mjxa2.io.RunFileError`."""
-    from mjxa2 import io
+    or dtypes differ from ``template``'s, raises :class:`mjxa2.core.io.RunFileError`."""
+    from mjxa2.core import io
     if not (out / PARTIAL).exists():
         return 0, template, 0.0
     meta = io.check_checkpoint(out, template, PARTIAL)
@@ -437,7 +438,8 @@ def _evaluate(config: dict, manip, arrays: dict, agent, states, log, out: Path |
     import jax.numpy as jnp
     import numpy as np
 
-    from mjxa2 import gam, gam_data, io
+    from mjxa2.gam import policy as gam, data as gam_data
+    from mjxa2.core import io
     t = time.time()
     task = gam_data.FromRestart(manip)
     grasps = gam_data.restart_grasps(arrays)
@@ -467,7 +469,7 @@ def _saved_policy(out: Path, manip, pcfg: dict):
     """``(agent, states)``: the policy stage's agent and its seeds' saved states."""
     import jax
 
-    from mjxa2 import io
+    from mjxa2.core import io
     agent = _agent(manip, pcfg)
     template = jax.eval_shape(lambda: jax.vmap(agent.init)(
         jax.random.split(jax.random.PRNGKey(0), pcfg["seeds"])))
@@ -497,7 +499,7 @@ def _load_policy(out: Path, manip, pcfg: dict):
     import jax
     import jax.numpy as jnp
 
-    from mjxa2 import gam
+    from mjxa2.gam import policy as gam
     if manip.num_actions == 0:
         return lambda obs: jnp.zeros((), jnp.int32)
     agent, state = _saved_policy(out, manip, pcfg)
@@ -511,7 +513,8 @@ def stage_gap(out: Path, config: dict, log) -> dict:
     import numpy as np
     from flax import serialization
 
-    from mjxa2 import gam_data, gap, io
+    from mjxa2.gam import data as gam_data, gap
+    from mjxa2.core import io
     old = _json(out / "config.json")
     pcfg = old.get("policy", config["policy"])
     gcfg = config["gap"]
@@ -565,7 +568,7 @@ def stage_gap(out: Path, config: dict, log) -> dict:
 
 
 def stage_filter(out: Path, config: dict, log) -> dict:
-    """Algorithm 3 on the held-out grasps (:func:`mjxa2.magf.make_algorithm3`, one program): GAP
+    """Algorithm 3 on the held-out grasps (:func:`mjxa2.gam.magf.make_algorithm3`, one program): GAP
     → MAGF I / II / III → the first seed's greedy policy run from every held-out grasp → Fig.
     6.7's rates on the kept ones; ``labels_agree``: the share of those episodes whose
     separation and drop match the GAP labels (the same policy and grasps)."""
@@ -573,7 +576,7 @@ def stage_filter(out: Path, config: dict, log) -> dict:
     import numpy as np
     from flax import serialization
 
-    from mjxa2 import gam_data, gap, magf
+    from mjxa2.gam import data as gam_data, gap, magf
     old = _json(out / "config.json")
     gcfg = old.get("gap", config["gap"])
     pcfg = old.get("policy", config["policy"])
@@ -634,6 +637,6 @@ def main(argv=None) -> int:
 
 
 def _short(result: dict) -> dict:
-    from mjxa2 import io
+    from mjxa2.core import io
     return {k: v for k, v in io.to_jsonable(result).items() if not isinstance(v, list)
             or len(v) <= 4}

@@ -50,7 +50,7 @@ from typing import Any, Callable, NamedTuple  # noqa: E402
 
 from flax import struct  # noqa: E402
 
-from mjxa2 import explore, replay  # noqa: E402
+from mjxa2.core import explore, replay  # noqa: E402
 from mjxa2.agents import giol  # noqa: E402
 
 MODES = ("parallel", "separate")
@@ -90,7 +90,7 @@ def chain_task(env) -> OptionTask:
 
 
 def stacking_task(env) -> OptionTask:
-    """A UOF stacking task (:mod:`envs_mjx.stacking`): its subtasks are the options, the chain
+    """A UOF stacking task (:mod:`envs_mjx.gripper.stacking`): its subtasks are the options, the chain
     is that of the episode's drawn outcome."""
     chains = jnp.asarray(env.chains, jnp.int32)
     return OptionTask(env, env.num_subtasks, env.subtask_goals,
@@ -368,14 +368,14 @@ def sample_low(buffer: replay.Buffer, key, cfg, compute_reward) -> replay.Transi
     """A low-level mini-batch of ``cfg.batch_size`` from the option-segment rows.
 
     ``cfg.low_her == "truncated"`` (the authors' ``LowLevelHindsightReplayBuffer``): a
-    relabelled sample (probability 1 − 1/(1 + k), as :func:`mjxa2.replay.sample`) is a step t
+    relabelled sample (probability 1 − 1/(1 + k), as :func:`mjxa2.core.replay.sample`) is a step t
     of a copy of its segment cut at step j ≥ t, conditioned on the goal achieved by step j;
     (t, j) is uniform over the pairs of the segment, as the flat memory holds one transition
     per t ≤ j of each copy. Step j gets reward 0 and no bootstrap, an earlier step the reward
     and bootstrap mask of its original goal (``modify_experiences``). The authors keep up to
     k distinct goals per segment, so that their share of relabelled transitions is about
     k(L+1)/2 against L originals; here it is the fixed 1 − 1/(1 + k). "future":
-    :func:`mjxa2.replay.sample` with ``future`` (goals from steps after t within the segment,
+    :func:`mjxa2.core.replay.sample` with ``future`` (goals from steps after t within the segment,
     rewards recomputed). ``cfg.low_goal_terminal``: a transition whose reward under its goal
     is 0 does not bootstrap (the authors' ``1 − sub_goal_done``).
     """

@@ -13,7 +13,7 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 
-from mjxa2 import gap
+from mjxa2.gam import gap
 
 FILTERS = ("all",) + gap.STRATEGIES          # "all": no filter (CM alone)
 
@@ -23,8 +23,8 @@ def make_algorithm3(task, policy_fn: Callable, gap_config: gap.GAPConfig = gap.G
     """``run(gap_params, grasps, x, y1_min, y3_max) → (metrics, outcomes)``.
 
     ``task``: has ``label_grasps(policy_fn, grasps, batch_size)`` (:class:`HookManip`,
-    :class:`mjxa2.gam_data.FromRestart`); ``policy_fn(obs) → action``, greedy; ``x``: GAP's
-    input per grasp (:func:`mjxa2.gap.grasp_input`); the thresholds are traced, so other values
+    :class:`mjxa2.gam.data.FromRestart`); ``policy_fn(obs) → action``, greedy; ``x``: GAP's
+    input per grasp (:func:`mjxa2.gam.gap.grasp_input`); the thresholds are traced, so other values
     reuse the compiled program. ``metrics[f]`` for each of :data:`FILTERS`: ``kept`` grasps,
     share ``discarded``, and separation / drop rate and mean movement of the other hooks (m)
     over the kept episodes (NaN when none is kept); ``outcomes``: every grasp's episode."""

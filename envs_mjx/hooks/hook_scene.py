@@ -2,7 +2,7 @@
 
 Hooks C, C+ and S are unions of box geoms with the authors' half-sizes, offsets and masses
 (0.02 kg main bar, 0.01 kg every other part), one free body each, lying on the shared table of
-:mod:`envs_mjx.scene` next to its floating parallel-jaw gripper. Tasks "2C", "3C", "4C", "3C+"
+:mod:`envs_mjx.gripper.scene` next to its floating parallel-jaw gripper. Tasks "2C", "3C", "4C", "3C+"
 and "3S" (thesis 6.4.1). Pure, vmappable functions on ``mjx.Data``:
 
 * :meth:`HookScene.keypoints`: the world keypoints of every hook (thesis 6.3.3 "State");
@@ -17,7 +17,7 @@ Deviations and choices:
   its arms pair the signs, (+0.018, +0.032) and (−0.018, −0.032), so the shape is an S, not a closed
   8; every part is 0.014 m thick. Keypoints follow the notes: C 3, C+ 5, S 4 (no centre point for
   S); the hook state's quaternion is that of the main bar's centre, the hook body origin.
-* **Frame and gripper**: the gripper and table are :func:`envs_mjx.scene.scene_xml`'s, unchanged
+* **Frame and gripper**: the gripper and table are :func:`envs_mjx.gripper.scene.scene_xml`'s, unchanged
   (the Kuka arm of the original is replaced by the mocap-welded gripper, as in chapter 4/5 tasks).
   The weld holds the full pose, so ``mocap_quat`` orients the gripper: identity is a top-down grasp
   closing along world y. The GAM workspace centre is the table centre (−0.52, 0, 0.16), so the
@@ -63,8 +63,8 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
-from envs_mjx import scene
-from envs_mjx.scene import FINGER, FINGER_MAX, OBJECT, STATIC, TABLE_Z
+from envs_mjx.gripper import scene
+from envs_mjx.gripper.scene import FINGER, FINGER_MAX, OBJECT, STATIC, TABLE_Z
 
 CENTRE = (-0.52, 0.0, TABLE_Z)          # workspace centre on the table top
 _BAR = (0.05, 0.007, 0.007)

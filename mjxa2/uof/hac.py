@@ -16,7 +16,7 @@ H is the number of actions a level gets: the low level has H steps per subgoal, 
 [−⌈T / H⌉, 0] (Levy et al.). As in the thesis, demonstrated episodes propose
 the correct next subgoal (abstract demonstrations), for a fair comparison with UOF. Both levels
 are DDPG (twin critics, ε-Gaussian, constant ε = 0.2, σ = 0.05: HAC has no adaptive
-exploration); the low level learns as UOF's (:func:`mjxa2.uof.train_low`: hindsight goals
+exploration); the low level learns as UOF's (:func:`mjxa2.uof.framework.train_low`: hindsight goals
 within each subgoal segment, the authors' truncated copies by default) and acts with its target
 actor, as the authors' HAC (``agent/hierarchical_actor_critic.py``), whose high level acts with
 its online network.
@@ -44,8 +44,9 @@ from typing import Any  # noqa: E402
 
 from flax import struct  # noqa: E402
 
-from mjxa2 import replay, uof  # noqa: E402
-from mjxa2.replay import Transition  # noqa: E402
+from mjxa2.core import replay  # noqa: E402
+from mjxa2.uof import framework as uof  # noqa: E402
+from mjxa2.core.replay import Transition  # noqa: E402
 
 
 def goal_bounds(env) -> tuple[jax.Array, jax.Array]:
@@ -54,7 +55,7 @@ def goal_bounds(env) -> tuple[jax.Array, jax.Array]:
     tasks: g_L = (tip xyz, width, block xyz...)); ``env.goal_bounds`` overrides."""
     if hasattr(env, "goal_bounds"):
         return env.goal_bounds
-    from envs_mjx import scene
+    from envs_mjx.gripper import scene
     lo, hi = jnp.array(scene.WORKSPACE_LO), jnp.array(scene.WORKSPACE_HI)
     m = (env.goal_size - 4) // 3
     w = 2.0 * env.scene.finger_max
@@ -197,7 +198,7 @@ def make_evaluate(task: uof.OptionTask, low, high, cfg: HACConfig):
     ``success`` (both levels) and ``low_success`` (the demonstrated chain) for the end goal,
     ``test_episodes`` each, and the authors' code's every-goal tests (its HAC asks for each
     subtask's low-level goal in turn, success if achieved at any step, as UOF's
-    :func:`mjxa2.uof.make_evaluate`): ⌈``test_episodes`` / K⌉ episodes per chain position k,
+    :func:`mjxa2.uof.framework.make_evaluate`): ⌈``test_episodes`` / K⌉ episodes per chain position k,
     the desired goal that of subtask k at reset (the chain cut there) — ``success_by_goal``
     (K,), ``success_all_goals``, ``low_success_by_goal``, ``low_success_all_goals``. A faulted
     test episode fails."""

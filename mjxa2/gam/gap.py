@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from mjxa2.nets import MLP
+from mjxa2.core.nets import MLP
 
 STRATEGIES = ("I", "II", "III")
 

@@ -33,7 +33,8 @@ import jax.numpy as jnp
 from flax import struct
 
 from envs_mjx.core import GoalEnv, where_batch
-from mjxa2 import a2, explore, replay
+from mjxa2.a2 import demos as a2
+from mjxa2.core import explore, replay
 
 
 SUBGOAL_EVALS = ("chain", "direct")

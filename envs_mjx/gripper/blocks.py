@@ -1,5 +1,5 @@
 """BlockStack (thesis 4.3; original-code-notes.md): stack 2 blocks at a random spot, in a random
-order, with the MJX gripper of :mod:`envs_mjx.scene`.
+order, with the MJX gripper of :mod:`envs_mjx.gripper.scene`.
 
 Following the authors' ``KukaBlockStackEnv`` with the gripper-informed goal of their A2 runs:
 
@@ -24,7 +24,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from envs_mjx import scene
+from envs_mjx.gripper import scene
 from envs_mjx.core import State, register
 
 OBJ_LO, OBJ_HI = (-0.64, -0.15), (-0.40, 0.15)

@@ -1,5 +1,5 @@
 """The UOF block-stacking suite (thesis 5.3.2, 5.5.1, Tables 5.1 / 5.2; original-code-notes.md
-"UOF") with the MJX gripper of :mod:`envs_mjx.scene`.
+"UOF") with the MJX gripper of :mod:`envs_mjx.gripper.scene`.
 
 Tasks (top-down outcome "B>G>R" = B on G on R; I = number of subtasks = high-level actions;
 obs / goal / action sizes in brackets):
@@ -38,7 +38,7 @@ evaluates agents trained on tasks 1/2 there), so their T is the test length.
   the mocap's target yaw is a[3] · π/2 about the world z axis, as the authors' code (absolute;
   the thesis text calls it a Δyaw ∈ [−π/2, π/2]), interpolated over the substeps.
 * **Observation** (8 + 16 M; Rotation + 4, Pyramid + 3): gripper (tip xyz, finger width, their
-  velocities), per block :meth:`~envs_mjx.scene.GripperEnv.object_obs` (xyz, tip − xyz,
+  velocities), per block :meth:`~envs_mjx.gripper.scene.GripperEnv.object_obs` (xyz, tip − xyz,
   quaternion, relative linear velocity, −angular velocity); Rotation appends the gripper
   quaternion. The thesis state has no block quaternions and no absolute block positions; the
   authors' code has both (quaternions for Rotation only).
@@ -60,7 +60,7 @@ evaluates agents trained on tasks 1/2 there), so their T is the test length.
   pick_blue_r_on_bottom → pick_blue, would need G in two places at once). The episode's desired
   high-level goal (``info["high_goal"]``) is that of the end subtask of the drawn outcome;
   :meth:`high_goal_of_subtask` gives the others (the authors sample the final goal among all
-  subtasks; so does UOF training, ``mjxa2.uof.UOFConfig.sample_goals``). Reward
+  subtasks; so does UOF training, ``mjxa2.uof.framework.UOFConfig.sample_goals``). Reward
   :meth:`compute_high_reward`: 0 on element-wise equality, else −1.
 * **Termination**: none; the training loop cuts at ``episode_length``.
 * **MJX cost**: the scene's choices (plane table, capsule fingers, contype bits: fingers touch
@@ -79,7 +79,7 @@ import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
 
-from envs_mjx import scene
+from envs_mjx.gripper import scene
 from envs_mjx.core import State, register
 
 COLOR = {"R": scene.COLORS[2], "B": scene.COLORS[0], "G": scene.COLORS[1]}
@@ -185,7 +185,7 @@ def subtask_table(blocks: str, outcomes: tuple[str, ...], pyramid: bool = False)
 
 
 def block_xml(name: str, pos, color: str, half, mass: float) -> str:
-    """:func:`envs_mjx.scene.block_xml` with per-axis half-sizes."""
+    """:func:`envs_mjx.gripper.scene.block_xml` with per-axis half-sizes."""
     x, y, z = pos
     hx, hy, hz = half
     return (f'<body name="{name}" pos="{x} {y} {z}"><freejoint name="{name}"/>'

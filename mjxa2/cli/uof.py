@@ -37,7 +37,7 @@ import sys
 import time
 from pathlib import Path
 
-from mjxa2 import cli
+from mjxa2.cli import common as cli
 
 #: task → epochs of the authors' code (original-code-notes.md)
 THESIS_EPOCHS = {"uof_task1": 301, "uof_task2": 801, "uof_task3": 1001, "uof_task4": 1501,
@@ -160,7 +160,8 @@ def _clip(flag: str, value):
 
 
 def validate(args, experiment: str = "uof") -> dict:
-    from mjxa2 import replay, uof
+    from mjxa2.core import replay
+    from mjxa2.uof import framework as uof
     task = task_name(args.task)
     if task is None:
         fail(f"unknown task {args.task!r}; valid: {VALID_TASKS}")
@@ -222,7 +223,7 @@ def validate(args, experiment: str = "uof") -> dict:
     if int(args.buffer) < rows * args.episodes * T:
         fail(f"--buffer must hold one cycle's transitions: >= {what} = "
              f"{rows * args.episodes * T}, got {args.buffer:g}")
-    from mjxa2 import sweep
+    from mjxa2.a2 import sweep
     base = {"demo": args.demo, "ae": 0.0 if args.no_ae else 1.0}
     if experiment == "uof":
         base.update(sample=0.0 if args.final_goal_only else 1.0,
@@ -258,7 +259,7 @@ def member_params(config: dict, phase: int):
     import jax
     import jax.numpy as jnp
 
-    from mjxa2 import uof
+    from mjxa2.uof import framework as uof
     # configs without per-member rules: the goal rule in "run" (absent: the end goal only);
     # their trivial-row rule is not recorded (read as no rows)
     legacy = config["run"].get("sample_goals", False)
@@ -271,8 +272,8 @@ def member_params(config: dict, phase: int):
 
 def build(config: dict, env):
     """The run's option task, low and high agents, loop config and ``vmapped`` constructor
-    (:func:`mjxa2.uof.vmapped` or :func:`mjxa2.hac.vmapped`) on ``env``, from its config."""
-    from mjxa2 import uof
+    (:func:`mjxa2.uof.framework.vmapped` or :func:`mjxa2.uof.hac.vmapped`) on ``env``, from its config."""
+    from mjxa2.uof import framework as uof
     from mjxa2.agents import ddpg, giol
 
     task = uof.option_task(env)
@@ -288,7 +289,7 @@ def build(config: dict, env):
     low = ddpg.make_ddpg(env.obs_size, env.goal_size, env.action_size,
                          ddpg.DDPGConfig(tau=0.1, value_clip=clip(config.get("low_clip", 25.0))))
     if config["experiment"] == "hac":
-        from mjxa2 import hac
+        from mjxa2.uof import hac
         H = config["horizon"]
         high = ddpg.make_ddpg(env.obs_size, env.goal_size, env.goal_size,
                               ddpg.DDPGConfig(tau=0.1, value_clip=(-float(-(-env.episode_length // H)), 0.0)))
@@ -322,7 +323,7 @@ def program(config: dict):
     """The run's env, option task and jitted ``init`` / ``train_epoch``, built once per process
     for each run (its config less the resumable keys): a ``--resume`` in the same process, as
     the tests' stop-and-resume, reuses the traced epoch instead of tracing it again."""
-    from mjxa2 import io
+    from mjxa2.core import io
     key = json.dumps(io.to_jsonable({k: v for k, v in config.items() if k not in _RESUMABLE}),
                      sort_keys=True)
     if key not in _PROGRAMS:
@@ -337,7 +338,7 @@ def main(argv=None, experiment: str = "uof") -> int:
     started = time.monotonic()   # --time-limit counts from here
     args = build_parser(experiment).parse_args(argv)
     config = validate(args, experiment)
-    from mjxa2 import io
+    from mjxa2.core import io
     if args.out is None:
         if args.resume:
             fail("--resume needs --out RUN_DIR")

@@ -2,7 +2,7 @@
 
 A run directory holds ``config.json`` (everything needed to rebuild the run), ``metrics.jsonl``
 (one line per epoch; per-member values are lists in member order) and ``checkpoint.npys``
-(the whole vmapped :class:`~mjxa2.loop.TrainState` — parameters, optimiser, normaliser, replay
+(the whole vmapped :class:`~mjxa2.a2.loop.TrainState` — parameters, optimiser, normaliser, replay
 buffer, success estimates, RNG — so a resumed run continues bit for bit).
 
 Every file is written atomically: a temporary file in the same directory, flushed to disk, then

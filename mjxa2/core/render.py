@@ -2,7 +2,7 @@
 offscreen :class:`mujoco.Renderer`, written as a GIF (Pillow).
 
 * :func:`rollout_states` — E greedy test episodes (final goal, no demonstrations, as the test
-  episodes of :func:`mjxa2.loop.make_rollout`) of a trained agent, or of the env's
+  episodes of :func:`mjxa2.a2.loop.make_rollout`) of a trained agent, or of the env's
   ``scripted_action``; returns per-step ``qpos`` / ``mocap_pos`` and success flags (numpy).
 * :func:`render_frames` — one episode's ``qpos`` → RGB frames (``mj_forward`` + render), with
   the desired goal drawn as translucent markers (:func:`goal_markers`).

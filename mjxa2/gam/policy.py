@@ -2,7 +2,7 @@
 
 Every iteration, each of ``num_envs`` parallel environments takes a recorded grasp (uniformly at
 random from the data set; the thesis loops over all of them) and runs one 3-step episode of
-:class:`envs_mjx.hook_manip.HookManip` (actions ε-greedy, the lift at the end); its valid
+:class:`envs_mjx.hooks.hook_manip.HookManip` (actions ε-greedy, the lift at the end); its valid
 transitions enter a transition replay buffer, then one DQN update per env step taken (none
 during the warm-up), so ``num_envs · T`` updates per iteration. One epoch is a ``lax.scan`` over
 ``iterations`` such iterations; everything is pure and jittable, and ``jax.vmap`` of the epoch
@@ -21,9 +21,9 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from envs_mjx.hook_manip import Episode, Grasp, GraspLabels, HookManip
+from envs_mjx.hooks.hook_manip import Episode, Grasp, GraspLabels, HookManip
 from mjxa2.agents.gam_dqn import GamAgent, GamDQNState
-from mjxa2.replay import Transition
+from mjxa2.core.replay import Transition
 
 
 @dataclasses.dataclass(frozen=True)

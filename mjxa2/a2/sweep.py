@@ -13,9 +13,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from mjxa2.loop import HParams
+from mjxa2.a2.loop import HParams
 
-from mjxa2 import a2
+from mjxa2.a2 import demos as a2
 
 #: sweepable hyper-parameters: numeric ones with their range (low, high, closed-low), and the
 #: A2 variant, which maps onto the leaves η and ``adaptive`` (see HParams)

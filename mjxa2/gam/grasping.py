@@ -26,7 +26,7 @@ module replaces it with a geometric generator and a small self-supervised PointN
   only edge points (points with a differently oriented neighbour within ``edge_radius``) or only
   with the capsules' round ends, cloud points inside an open finger or the palm, the capsule
   segments or the palm below the table top (the round 8 mm finger ends may dip into it: the
-  fingers do not touch the table in :mod:`envs_mjx.hooks`, and the ends stand in for the thin pads
+  fingers do not touch the table in :mod:`envs_mjx.hooks.hook_scene`, and the ends stand in for the thin pads
   of the original fingers; without this, a 0.014 m bar lying flat is only touched by the round
   ends and slips), an approach from below the horizontal. The ``k`` best are kept after a greedy
   grasp-NMS (``nms_dist`` / ``nms_angle``, the gripper's 180° symmetry counted). The generator sees
@@ -71,10 +71,10 @@ import optax
 from flax import struct
 from mujoco import mjx
 
-from envs_mjx.hooks import CENTRE
-from envs_mjx.scene import FINGER_MAX, FINGER_RADIUS, TABLE_Z
+from envs_mjx.hooks.hook_scene import CENTRE
+from envs_mjx.gripper.scene import FINGER_MAX, FINGER_RADIUS, TABLE_Z
 
-# gripper geometry in the gripper frame (envs_mjx.scene): fingers close along y; capsules of
+# gripper geometry in the gripper frame (envs_mjx.gripper.scene): fingers close along y; capsules of
 # radius FINGER_RADIUS over z ∈ [−0.013, 0.033] (segment −0.005…0.025); palm z 0.035…0.055
 FINGER_Z = (-0.013, 0.033)
 FINGER_SEG = (-0.005, 0.025)
@@ -128,7 +128,7 @@ class GraspConfig:
     table_margin: float = -FINGER_RADIUS
     """the fingers' lowest points and the palm stay this far above the table top (m); the
     capsules' round ends (radius 0.008) may dip into the table, which the fingers do not touch
-    (:mod:`envs_mjx.hooks`): their segments, the thin pads of the original fingers, stay above"""
+    (:mod:`envs_mjx.hooks.hook_scene`): their segments, the thin pads of the original fingers, stay above"""
     depth_bonus: float = 2.0
     """score per m of finger depth (prefers deep grasps among equally antipodal ones)"""
     lever_weight: float = 5.0
@@ -155,7 +155,7 @@ class Cloud:
 
 @struct.dataclass
 class Grasps:
-    """Grasps in :meth:`envs_mjx.hooks.HookScene.grasp`'s convention: ``tip`` is the gripper origin
+    """Grasps in :meth:`envs_mjx.hooks.hook_scene.HookScene.grasp`'s convention: ``tip`` is the gripper origin
     (between the fingers), ``rot``'s columns the gripper axes in the world (y: closing, z: from
     the fingers to the palm, −z the approach), ``quat`` the same as (w, x, y, z)."""
 
@@ -220,7 +220,7 @@ def point_cloud(sys: mjx.Model, data: mjx.Data, keep_geoms: Sequence[int],
 
 
 def hook_geoms(scene) -> np.ndarray:
-    """Geom ids of every hook part of an :class:`envs_mjx.hooks.HookScene`."""
+    """Geom ids of every hook part of an :class:`envs_mjx.hooks.hook_scene.HookScene`."""
     return np.flatnonzero(np.isin(scene.mj_model.geom_bodyid, scene.hook_body))
 
 

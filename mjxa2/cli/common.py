@@ -49,12 +49,12 @@ def physics_options(args, task: str, prog: str) -> dict | None:
     """The run config's ``physics`` (``{"substeps", "solver", "impl"[, "finger_kp"][,
     "finger_pad_dx"][, "solver_loop"]}``) from ``--substeps`` / ``--solver`` / ``--finger-kp`` /
     ``--finger-pad`` / ``--solver-loop`` / ``--physics-impl`` (resolved:
-    :func:`envs_mjx.scene.resolve_impl`), or None for the default physics on MJX-JAX; bad values
+    :func:`envs_mjx.gripper.scene.resolve_impl`), or None for the default physics on MJX-JAX; bad values
     exit with code 2 before anything is compiled."""
     kp, pad, loop = args.finger_kp, args.finger_pad, args.solver_loop
     impl = getattr(args, "physics_impl", "auto")
     import envs_mjx
-    from envs_mjx import scene
+    from envs_mjx.gripper import scene
     if impl not in scene.IMPLS:
         fail(prog, f"unknown --physics-impl {impl!r}; valid: {', '.join(scene.IMPLS)}")
     if not hasattr(envs_mjx.default_config(task), "scene"):
@@ -118,7 +118,7 @@ def check_resumed_config(prog: str, out, config: dict, physics_impl: str, ignore
     before they existed lacks (the values it ran with). Exits 2 with one line where the run
     files are missing or damaged, or where the two differ in a key other than ``ignore``.
     Returns the recorded config."""
-    from mjxa2 import io
+    from mjxa2.core import io
 
     if not io.has_checkpoint(out) or not (out / io.CONFIG).exists():
         fail(prog, f"--resume: no run with a checkpoint in {out}")
@@ -143,7 +143,7 @@ def run_config(config: dict):
     """The ``loop.RunConfig`` of an A2 run's ``config.json`` (its ``run`` entry)."""
     import dataclasses
 
-    from mjxa2 import loop
+    from mjxa2.a2 import loop
 
     fields = {f.name for f in dataclasses.fields(loop.RunConfig)}
     return loop.RunConfig(**{k: v for k, v in config["run"].items() if k in fields})
@@ -154,14 +154,15 @@ def a2_template(init, members: list[dict]):
     ``jax.eval_shape`` of its ``init``, nothing lowered or compiled."""
     import jax
 
-    from mjxa2 import sweep
+    from mjxa2.a2 import sweep
     return jax.eval_shape(lambda: init(*sweep.member_inputs(members)))
 
 
 def load_a2_checkpoint(run_dir, config: dict, env):
     """``(agent, TrainState)`` of an A2 run's checkpoint (members on the leading axis), the
     state's shapes from ``jax.eval_shape`` of its init: nothing is compiled to read it."""
-    from mjxa2 import io, loop
+    from mjxa2.core import io
+    from mjxa2.a2 import loop
     from mjxa2.agents import make as make_agent
 
     agent = make_agent(config["agent"], env)
@@ -188,7 +189,7 @@ def check_resume(prog: str, out, config: dict, template, epochs: int) -> tuple[i
     against its config (the digest in its header), and ``epochs`` against the epochs done.
     Returns ``(epochs done, nothing to do)``; exits 2 with one line naming the file and the
     problem, or where ``epochs`` is fewer than those done."""
-    from mjxa2 import io
+    from mjxa2.core import io
 
     try:
         meta = io.check_checkpoint(out, template)
@@ -212,7 +213,7 @@ def check_agent_config(prog: str, out, recorded: dict, current: dict) -> None:
     """Exit 2 (before anything is compiled) where the agent this code builds for a resumed run
     is not the one it recorded — a setting changed, or added since the run was made (e.g.
     DQN's input normalisation): the checkpoint would be trained on under other rules."""
-    from mjxa2 import io
+    from mjxa2.core import io
 
     new, old = io.to_jsonable(current), io.to_jsonable(recorded)
     diff = sorted(k for k in set(new) | set(old) if new.get(k, "<absent>") != old.get(k, "<absent>"))
@@ -226,7 +227,7 @@ def check_state_epoch(prog: str, out, state, done: int) -> None:
     """Exit 2 where a restored state's epoch counter is not its checkpoint header's."""
     import numpy as np
 
-    from mjxa2 import io
+    from mjxa2.core import io
 
     epoch = int(np.asarray(state.epoch).reshape(-1)[0])
     if epoch != done:
@@ -237,7 +238,7 @@ def physics_worlds(config: dict, num_subgoals: int) -> int:
     """The most worlds one physics call of a run steps: members × the larger of a cycle's
     episodes and an evaluation's batch, bounded by ``(I + 2) × test_episodes`` (A2 tests
     ``(I + 1) × n`` episodes at once, UOF / HAC fewer); MuJoCo Warp sizes its contact pool by
-    it (:func:`envs_mjx.scene.physics_capacity`)."""
+    it (:func:`envs_mjx.gripper.scene.physics_capacity`)."""
     run = config.get("run", {})
     per_member = max(run.get("episodes", 16), (num_subgoals + 2) * run.get("test_episodes", 30))
     return len(config.get("members", [None])) * per_member
@@ -295,7 +296,7 @@ def make_env(config: dict, worlds: int | None = None, **overrides):
     fields = {f.name: getattr(task_cfg, f.name) for f in dataclasses.fields(task_cfg)}
     physics = config.get("physics")
     if physics:
-        from envs_mjx import scene
+        from envs_mjx.gripper import scene
         cfg = scene.with_physics(task_cfg.scene, physics["substeps"],
                                  physics["solver"] and tuple(physics["solver"]),
                                  physics.get("finger_kp"), physics.get("finger_pad_dx"),
@@ -352,7 +353,7 @@ class StopAtEpochEnd:
         the last and when a stop was asked (``every`` 0: never); True when the run stops here."""
         import jax
 
-        from mjxa2 import io
+        from mjxa2.core import io
 
         now = self._clock()
         if self.time_limit and not self.asked and epoch < epochs:

@@ -45,7 +45,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from envs_mjx import fixed_solver
+from envs_mjx.gripper import fixed_solver
 from envs_mjx.core import GoalEnv, State
 
 TABLE_Z = 0.16
@@ -120,11 +120,11 @@ class SceneConfig:
     lets a block grasped 1.25 cm off its centre turn ≈ 11° and one at 1.5 cm, where the capsule
     meets its edge, flip out: ``tests/test_blocks.py``; two cost ≈ 17 % more CPU physics,
     ``bench/finger_pads_cost.py``). GAM's contact
-    reads (``hook_manip.finger_geoms``) and grasp checks (``mjxa2/grasping.py``) assume one."""
+    reads (``hook_manip.finger_geoms``) and grasp checks (``mjxa2/gam/grasping.py``) assume one."""
     solver_loop: str = "while"
     """``while``: MJX's solver loop (data-dependent, its predicate read on the host each iteration
     on a GPU); ``fixed``: the same iterations as a loop of known trip count, the same result
-    (:mod:`envs_mjx.fixed_solver`; an experiment for the latency-bound loop, not yet timed on a GPU)"""
+    (:mod:`envs_mjx.gripper.fixed_solver`; an experiment for the latency-bound loop, not yet timed on a GPU)"""
     impl: str = "jax"
     """physics implementation: ``jax`` (MJX-JAX, any device), ``warp`` (MuJoCo Warp through
     MJX: its CUDA kernels on an NVIDIA GPU, warp-lang's CPU kernels elsewhere) or ``auto``
@@ -243,7 +243,7 @@ def with_physics(cfg: SceneConfig, substeps: int | None = None,
     (``bench/solver_settings.py``). ``finger_kp``: the fingers' actuator gain (at 0.004 s, 1000
     is stable with the 0.02 kg fingers, 3000 is not; at 0.00667 s, 1000 is not either:
     ``bench/uof_place_physics.py``). ``finger_pad_dx``: two capsules per finger at x = ±dx;
-    ``solver_loop``: ``while`` or ``fixed`` (:mod:`envs_mjx.fixed_solver`)."""
+    ``solver_loop``: ``while`` or ``fixed`` (:mod:`envs_mjx.gripper.fixed_solver`)."""
     if substeps is not None:
         period = cfg.timestep * cfg.substeps
         cfg = dataclasses.replace(cfg, substeps=substeps, timestep=period / substeps)
@@ -376,7 +376,7 @@ class GripperEnv(GoalEnv):
 
     def goal_parts(self) -> dict[str, int]:
         """Where xyz targets sit in the goal vector: block geom name (or ``"tip"``) → offset.
-        Used to draw the goal (:func:`mjxa2.render.goal_markers`)."""
+        Used to draw the goal (:func:`mjxa2.core.render.goal_markers`)."""
         return {}
 
     # --- brax Env API --------------------------------------------------------------------------

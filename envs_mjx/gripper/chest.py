@@ -1,5 +1,5 @@
 """ChestPush and ChestPickAndPlace (thesis 4.3; original-code-notes.md): put one block into a
-closed chest with the MJX gripper of :mod:`envs_mjx.scene` — first open the chest's sliding
+closed chest with the MJX gripper of :mod:`envs_mjx.gripper.scene` — first open the chest's sliding
 door, then push (ChestPush) or carry and drop (ChestPickAndPlace) the block into it.
 
 Following the authors' ``KukaChestPushEnv`` / ``KukaChestPickAndPlaceEnv`` with the
@@ -79,7 +79,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from envs_mjx import scene
+from envs_mjx.gripper import scene
 from envs_mjx.core import State, register
 
 CHEST_BASE = (-0.70, 0.0, 0.21)   # v1.2 object_initial_pos['chest'] (getBasePositionAndOrientation)

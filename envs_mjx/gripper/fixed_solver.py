@@ -13,7 +13,7 @@ two give the same trajectories; whether it is faster is for the GPU to say (``be
 --solver-loop fixed``).
 
 :func:`patched` swaps it in for the MJX calls traced inside the ``with`` block
-(``envs_mjx.scene.GripperEnv.physics_step`` and ``physics_reset``); nothing changes outside it.
+(``envs_mjx.gripper.scene.GripperEnv.physics_step`` and ``physics_reset``); nothing changes outside it.
 With it, a vmapped A2 training epoch on BlockStack has no data-dependent ``while`` left in its
 jaxpr (MJX's loop: four, two in the steps of the collection and test rollouts, two in resets).
 """
