@@ -37,9 +37,9 @@ def curves_of(run_dir: Path, metric: str = "success", epochs: int | None = None)
     """One curve per grid point of a run: label, epochs, success[epochs, seeds], cap.
     ``metric`` picks the per-member metric drawn as "success" (e.g. ``low_success`` of a UOF
     run: the option on the demonstrated chains); ``epochs``: its first epochs only."""
-    from mjxa2.core import io
+    from mjxa2.core import metrics, runfiles
 
-    cfg, rows = io.load_config(run_dir), io.load_metrics(run_dir)
+    cfg, rows = runfiles.load_config(run_dir), metrics.load_metrics(run_dir)
     rows = [r for r in rows if epochs is None or r["epoch"] <= epochs]
     if not rows:
         return []
@@ -158,29 +158,29 @@ def check_run(run: Path, gam: bool = False) -> None:
     """Read every text file of ``run`` that the command uses, before anything is compiled:
     ``config.json`` and ``metrics.jsonl`` (a GAM run: ``metrics.json`` and
     ``policy_metrics.jsonl``); exit 2 with one line naming the damaged file."""
-    from mjxa2.core import io
+    from mjxa2.core import metrics, runfiles
 
     try:
-        io.load_config(run)
+        runfiles.load_config(run)
         if gam:
             if (run / "metrics.json").exists() and not isinstance(
-                    io.read_json(run / "metrics.json"), dict):
-                raise io.RunFileError(f"{run / 'metrics.json'}: not a JSON object")
-            io.load_metrics(run, "policy_metrics.jsonl")
+                    runfiles.read_json(run / "metrics.json"), dict):
+                raise runfiles.RunFileError(f"{run / 'metrics.json'}: not a JSON object")
+            metrics.load_metrics(run, "policy_metrics.jsonl")
         else:
-            io.load_metrics(run)
-    except io.RunFileError as e:
+            metrics.load_metrics(run)
+    except runfiles.RunFileError as e:
         fail(str(e))
 
 
 def check_checkpoint(run: Path, template) -> None:
     """Exit 2 with one line where ``run``'s checkpoint does not fit ``template`` or is damaged
-    (:func:`mjxa2.core.io.check_checkpoint`: its headers only, nothing compiled)."""
-    from mjxa2.core import io
+    (:func:`mjxa2.core.checkpoint.check_checkpoint`: its headers only, nothing compiled)."""
+    from mjxa2.core import checkpoint, runfiles
 
     try:
-        io.check_checkpoint(run, template)
-    except io.RunFileError as e:
+        checkpoint.check_checkpoint(run, template)
+    except runfiles.RunFileError as e:
         fail(str(e))
 
 
@@ -193,12 +193,12 @@ def load_uof_run(run: Path):
     """A UOF run's checkpoint for a probe: ``(cfg, env, state, task, low, high, loop_cfg)``,
     the persistent compilation cache on."""
     from mjxa2.cli import uof as cli_uof
-    from mjxa2.core import io
+    from mjxa2.core import checkpoint, runfiles
 
     cli.use_compilation_cache()
-    cfg = io.load_config(run)
+    cfg = runfiles.load_config(run)
     env = run_env(cfg)
-    state = io.load_checkpoint(run, cli_uof.template(cfg, env))
+    state = checkpoint.load_checkpoint(run, cli_uof.template(cfg, env))
     task, low, high, ucfg, _ = cli_uof.build(cfg, env)
     return cfg, env, state, task, low, high, ucfg
 
@@ -217,7 +217,7 @@ def test_on(args) -> int:
     5.5.4's zero-shot test of the task 1 / 2 agents on RBS 1 / 2 (random block sizes). Prints
     success per member and writes ``RUN/test_on_<task>.json``."""
     from mjxa2.cli import uof as cli_uof
-    from mjxa2.core import io
+    from mjxa2.core import checkpoint, metrics, runfiles
 
     import envs_mjx
     target = cli_uof.task_name(args.test_on)
@@ -228,12 +228,12 @@ def test_on(args) -> int:
     test_env, jobs = envs_mjx.make(target), []
     for r in args.runs:
         run = Path(r)
-        cfg = io.load_config(run)
+        cfg = runfiles.load_config(run)
         if cfg.get("experiment") not in ("uof", "hac"):
             fail(f"--test-on needs a UOF or HAC run (train.py uof / hac); {run} is a run of "
                  f"{cfg.get('experiment', cfg.get('agent', '?'))} on {cfg.get('task')}")
-        if not io.has_checkpoint(run):
-            fail(f"--test-on: {run} has no checkpoint ({io.CHECKPOINT}) to load the policies from")
+        if not checkpoint.has_checkpoint(run):
+            fail(f"--test-on: {run} has no checkpoint ({checkpoint.CHECKPOINT}) to load the policies from")
         env = run_env(cfg)
         check_checkpoint(run, cli_uof.template(cfg, env))
         if not _same_shapes(env, test_env):
@@ -248,7 +248,7 @@ def test_on(args) -> int:
 
     from mjxa2.uof import hac, framework as uof
     for run, cfg, env in jobs:
-        state = io.load_checkpoint(run, cli_uof.template(cfg, env))
+        state = checkpoint.load_checkpoint(run, cli_uof.template(cfg, env))
         n = args.test_episodes or cfg["run"]["test_episodes"]
         task, low, high, ucfg, _ = cli_uof.build(dict(cfg, run=dict(cfg["run"], test_episodes=n)),
                                                  test_env)
@@ -258,7 +258,7 @@ def test_on(args) -> int:
         keys = jax.random.split(jax.random.PRNGKey(args.test_seed), len(members))
         m = jax.tree.map(lambda x: np.asarray(x).tolist(),
                          jax.device_get(evaluate(state.low, state.high, keys)))
-        rows = io.load_metrics(run)
+        rows = metrics.load_metrics(run)
         epoch = int(np.asarray(state.epoch)[0])
         own = next((r["success"] for r in rows if r["epoch"] == epoch), None)
         print(f"{run}: trained on {cfg['task']} for {epoch} epoch(s), tested on {target} "
@@ -279,7 +279,7 @@ def test_on(args) -> int:
         sr = np.array(m["success"])
         print(f"{'mean ± std':<32}{sr.mean():9.3f} ± {sr.std():.3f}")
         out = run / f"test_on_{target}.json"
-        io.write_text(out, json.dumps({"trained_on": cfg["task"], "test_on": target,
+        runfiles.write_text(out, json.dumps({"trained_on": cfg["task"], "test_on": target,
                                        "epoch": epoch, "test_episodes": n,
                                        "test_seed": args.test_seed, "members": members,
                                        "own_task_success": own, **m}, indent=1) + "\n")
@@ -291,7 +291,7 @@ def video(args) -> int:
     """``--video``: greedy test episodes of the run's first member, rendered into a GIF."""
     from mjxa2.core import render  # first: sets MUJOCO_GL / EGL_PLATFORM before mujoco is imported
 
-    from mjxa2.core import io
+    from mjxa2.core import checkpoint, runfiles
 
     if len(args.runs) != 1:
         fail(f"--video takes one run, got {len(args.runs)}")
@@ -300,15 +300,15 @@ def video(args) -> int:
     if args.fps is not None and args.fps <= 0:
         fail(f"--fps must be > 0, got {args.fps:g}")
     run = Path(args.runs[0])
-    cfg = io.load_config(run)
+    cfg = runfiles.load_config(run)
 
     import envs_mjx
     mjx_tasks = [n for n in envs_mjx.names() if hasattr(envs_mjx.make(n), "mj_model")]
     if cfg.get("task") not in mjx_tasks:
         fail(f"--video needs a run of an MJX task ({', '.join(mjx_tasks) or 'none registered'}); "
              f"{run} is a {cfg.get('task')} run")
-    if not io.has_checkpoint(run):
-        fail(f"--video: {run} has no checkpoint ({io.CHECKPOINT}) to load the policy from")
+    if not checkpoint.has_checkpoint(run):
+        fail(f"--video: {run} has no checkpoint ({checkpoint.CHECKPOINT}) to load the policy from")
     env = run_env(cfg)
     m = env.mj_model
     cameras = [m.camera(i).name for i in range(m.ncam)]
@@ -321,7 +321,7 @@ def video(args) -> int:
 
     try:
         agent, state = cli.load_a2_checkpoint(run, cfg, env)
-    except io.RunFileError as e:
+    except runfiles.RunFileError as e:
         fail(str(e))
     agent_state = jax.tree.map(lambda x: x[0], state.agent)
     member = cfg["members"][0]
@@ -350,7 +350,7 @@ def video(args) -> int:
 def memory(args) -> int:
     """``--memory``: bytes of parameters (with optimiser state and targets) and of replay per
     level and per member, from the run's real state pytree (thesis Table 5.3)."""
-    from mjxa2.core import io, memory as mem
+    from mjxa2.core import memory as mem, runfiles
 
     cli.use_compilation_cache()
     import jax
@@ -358,7 +358,7 @@ def memory(args) -> int:
     import envs_mjx
     for r in args.runs:
         run = Path(r)
-        cfg = io.load_config(run)
+        cfg = runfiles.load_config(run)
         env = run_env(cfg)
         n = len(cfg["members"])
         one = lambda tree: jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), tree)
@@ -452,7 +452,7 @@ def main(argv=None) -> int:
     if args.test_on is None and (args.test_episodes is not None or args.test_seed != 0):
         p.error("--test-episodes / --test-seed need --test-on TASK")
 
-    from mjxa2.core import io
+    from mjxa2.core import plots, runfiles
 
     missing = [r for r in args.runs if r.startswith(MISSING)]
     if missing and not args.panels:
@@ -460,8 +460,8 @@ def main(argv=None) -> int:
     for r in args.runs:
         if r.startswith(MISSING):
             continue
-        if not (Path(r) / io.CONFIG).exists():
-            p.error(f"{r} is not a run directory (no {io.CONFIG})")
+        if not (Path(r) / runfiles.CONFIG).exists():
+            p.error(f"{r} is not a run directory (no {runfiles.CONFIG})")
         check_run(Path(r), args.gam)
     if args.gam:
         return gam(args)
@@ -492,14 +492,14 @@ def main(argv=None) -> int:
             elif cs := [c for c in curves if c["run"] == str(Path(r))]:
                 panels.append((f"{Path(r).name}: {cs[0]['task']} / {cs[0]['agent']}", by_point(cs)))
     if args.figure:
-        io.plot_curves(lines, Path(args.figure), args.title, panels)
+        plots.plot_curves(lines, Path(args.figure), args.title, panels)
         print(f"figure: {args.figure}")
     if args.subgoal_figure:
         sub_panels = [(c["label"], [{"label": f"subgoal {i + 1}", "epochs": c["epochs"],
                                      "success": c["subgoal_success"][..., i]}
                                     for i in range(c["subgoal_success"].shape[-1])])
                       for c in curves if c["subgoal_success"] is not None]
-        io.plot_curves([], Path(args.subgoal_figure), args.title, sub_panels)
+        plots.plot_curves([], Path(args.subgoal_figure), args.title, sub_panels)
         print(f"subgoal figure: {args.subgoal_figure}")
     return 0
 

@@ -193,7 +193,7 @@ make_env = cli.make_env
 
 def resolve_out(args, config: dict) -> Path:
     """The run directory; refuses to overwrite a run or to resume nothing (exit 2)."""
-    from mjxa2.core import io
+    from mjxa2.core import runfiles
 
     if args.out is None:
         if args.resume:
@@ -202,7 +202,7 @@ def resolve_out(args, config: dict) -> Path:
         return Path("runs") / f"{config['task']}-{config['agent']}-{config['variant']}-{stamp}"
     out = Path(args.out)
     cli.check_out("train.py", out)
-    has_run = (out / io.CONFIG).exists()
+    has_run = (out / runfiles.CONFIG).exists()
     if args.resume:
         cli.check_resumed_config("train.py", out, config, args.physics_impl,
                                  _RESUMABLE | {"env", "agent_config", "versions"},
@@ -239,7 +239,7 @@ def main(argv=None) -> int:
     from tqdm import tqdm
 
     import envs_mjx
-    from mjxa2.core import io
+    from mjxa2.core import checkpoint, metrics, runfiles
     from mjxa2.a2 import loop, sweep
     from mjxa2.agents import make as make_agent
 
@@ -272,21 +272,21 @@ def main(argv=None) -> int:
           f"{config['epochs']} epochs → {out}")
     print("config:", {k: v for k, v in config.items() if k not in ("members",)})
     if args.resume:
-        state = io.load_checkpoint(out, template)
+        state = checkpoint.load_checkpoint(out, template)
         cli.check_state_epoch("train.py", out, state, start_epoch)
-        io.truncate_metrics(out, start_epoch)
+        metrics.truncate_metrics(out, start_epoch)
         print(f"resumed from epoch {start_epoch}")
     else:
         state = init(*sweep.member_inputs(members))
         out.mkdir(parents=True, exist_ok=True)
-    io.save_config(out, config)
+    runfiles.save_config(out, config)
     state = sweep.shard(state, len(members))
 
     t0 = time.time()
     bar = tqdm(range(start_epoch, config["epochs"]), initial=start_epoch, total=config["epochs"],
                desc="epochs", disable=args.quiet, dynamic_ncols=True)
     stop = cli.StopAtEpochEnd(say=tqdm.write, time_limit=time_limit(args), start=started,
-                              meta={"run": io.run_digest(config)})
+                              meta={"run": runfiles.run_digest(config)})
     with stop:
         for epoch in bar:
             state, m = train_epoch(state)
@@ -295,7 +295,7 @@ def main(argv=None) -> int:
             row = {"epoch": epoch + 1, "env_steps": int(np.mean(m["env_steps"])),
                    "wall_s": round(time.time() - t0, 2), "success": succ,
                    **{k: v for k, v in m.items() if k not in ("success", "env_steps")}}
-            io.append_metrics(out, row)
+            metrics.append_metrics(out, row)
             line = (f"epoch {epoch + 1:3d}  success {succ.mean():.3f} ± {succ.std():.3f}  "
                     f"per member {[round(float(x), 2) for x in succ]}")
             if "cap" in m:
@@ -317,11 +317,11 @@ def main(argv=None) -> int:
             if stop.end_epoch(out, state, epoch + 1, config["epochs"], config["checkpoint_every"]):
                 break
     bar.close()
-    rows = io.load_metrics(out)
+    rows = metrics.load_metrics(out)
     if rows:
         final = np.asarray(rows[-1]["success"])
         print(f"final success {final.mean():.3f} ± {final.std():.3f} over {len(final)} member(s); "
-              f"metrics in {out / io.METRICS}")
+              f"metrics in {out / metrics.METRICS}")
     return 0
 
 

@@ -32,7 +32,7 @@ import numpy as np  # noqa: E402
 
 from envs_mjx.core import where_batch  # noqa: E402
 from mjxa2.cli import common as cli  # noqa: E402
-from mjxa2.core import io  # noqa: E402
+from mjxa2.core import checkpoint, runfiles  # noqa: E402
 from mjxa2.a2 import loop  # noqa: E402
 
 PICK, ABOVE = 1, 2
@@ -127,9 +127,9 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None, help="JSON file (default: RUN/grip_probe.json)")
     a = p.parse_args(argv)
     run = Path(a.run)
-    if not io.has_checkpoint(run):
-        p.error(f"{run} has no checkpoint ({io.CHECKPOINT})")
-    cfg = io.load_config(run)
+    if not checkpoint.has_checkpoint(run):
+        p.error(f"{run} has no checkpoint ({checkpoint.CHECKPOINT})")
+    cfg = runfiles.load_config(run)
     if cfg.get("task") != "chest_pick_and_place":
         p.error(f"{run} is a {cfg.get('task')} run; this probe takes chest_pick_and_place runs")
     if a.episodes < 1 or a.steps < 1:

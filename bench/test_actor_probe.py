@@ -21,7 +21,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from mjxa2.cli import common as cli  # noqa: E402
-from mjxa2.core import io  # noqa: E402
+from mjxa2.core import checkpoint, runfiles  # noqa: E402
 from mjxa2.a2 import loop  # noqa: E402
 
 KEYS = ("success", "subgoal_success", "direct_subgoal_success", "direct_mean_success",
@@ -29,7 +29,7 @@ KEYS = ("success", "subgoal_success", "direct_subgoal_success", "direct_mean_suc
 
 
 def probe(run: Path, episodes: int, seed: int) -> list[dict]:
-    cfg = io.load_config(run)
+    cfg = runfiles.load_config(run)
     env = cli.make_env(cfg)
     agent, state = cli.load_a2_checkpoint(run, cfg, env)
     run_cfg = dataclasses.replace(cli.run_config(cfg), test_episodes=episodes)
@@ -60,9 +60,9 @@ def main(argv=None) -> int:
         p.error("--test-episodes must be >= 1")
     for r in a.runs:
         run = Path(r)
-        if not io.has_checkpoint(run):
-            p.error(f"{run} has no checkpoint ({io.CHECKPOINT})")
-        cfg = io.load_config(run)
+        if not checkpoint.has_checkpoint(run):
+            p.error(f"{run} has no checkpoint ({checkpoint.CHECKPOINT})")
+        cfg = runfiles.load_config(run)
         if cfg.get("experiment") != "a2" or cfg.get("agent") != "ddpg":
             p.error(f"{run} is not an A2 DDPG run (train.py a2 --agent ddpg); this probe swaps "
                     f"in DDPG's target actor")

@@ -206,26 +206,26 @@ def strip(rows):
 
 
 def test_resume_matches_straight_run(tmp_path, capsys, monkeypatch):
-    from mjxa2.core import io
+    from mjxa2.core import checkpoint, metrics
 
     straight, split = tmp_path / "straight", tmp_path / "split"
     assert train.main(TINY + ["--epochs", "4", "--out", str(straight)]) == 0
     # SIGINT (as `timeout --signal=INT` sends) during epoch 2 of 3: the run finishes that epoch,
     # saves a checkpoint although --checkpoint-every would not yet, and stops
-    append = io.append_metrics
+    append = metrics.append_metrics
 
     def append_then_interrupt(run_dir, row):
         append(run_dir, row)
         if row["epoch"] == 2:
             signal.raise_signal(signal.SIGINT)
 
-    monkeypatch.setattr(io, "append_metrics", append_then_interrupt)
+    monkeypatch.setattr(metrics, "append_metrics", append_then_interrupt)
     handler = signal.getsignal(signal.SIGINT)     # SIG_IGN where the suite runs in the background
     assert train.main(TINY + ["--epochs", "3", "--checkpoint-every", "5", "--out", str(split)]) == 0
-    monkeypatch.setattr(io, "append_metrics", append)
+    monkeypatch.setattr(metrics, "append_metrics", append)
     out = capsys.readouterr().out
     assert "stopped after epoch 2 (checkpoint" in out and " GB saved in " in out
-    assert len(io.load_metrics(split)) == 2 and io.has_checkpoint(split)
+    assert len(metrics.load_metrics(split)) == 2 and checkpoint.has_checkpoint(split)
     assert signal.getsignal(signal.SIGINT) == handler   # restored
     # a different run in the same directory is refused
     fails(capsys, TINY + ["--epochs", "4", "--checkpoint-every", "5", "--eta", "0.5", "--out",
@@ -233,12 +233,12 @@ def test_resume_matches_straight_run(tmp_path, capsys, monkeypatch):
           "holds a different run (differs in: members")
     assert train.main(TINY + ["--epochs", "4", "--checkpoint-every", "5", "--out", str(split),
                               "--resume"]) == 0
-    a, b = strip(io.load_metrics(straight)), strip(io.load_metrics(split))
+    a, b = strip(metrics.load_metrics(straight)), strip(metrics.load_metrics(split))
     assert [r["epoch"] for r in b] == [1, 2, 3, 4]
     assert a == b
     cfg = json.loads((split / "config.json").read_text())
     assert cfg["task"] == "grid_door_key_15" and cfg["members"][0]["seed"] == 0
-    row = io.load_metrics(split)[-1]
+    row = metrics.load_metrics(split)[-1]
     assert {"epoch", "env_steps", "wall_s", "success", "cap", "subgoal_success"} <= set(row)
 
     # eval.py: a table with mean ± std and a figure
@@ -253,7 +253,7 @@ def test_time_limit_stops_before_an_epoch_that_would_overrun_it(tmp_path):
     latest epoch's duration and checkpoint save time, would end past the limit. The default job
     (default task and epochs) has a limit of its own, that any --time-limit replaces."""
     from mjxa2.cli import common as cli
-    from mjxa2.core import io
+    from mjxa2.core import checkpoint
 
     limit = lambda argv: train.time_limit(train.build_parser().parse_args(argv))
     assert limit([]) == limit(["--resume"]) == train.DEFAULT_JOB_TIME_LIMIT < 600
@@ -272,7 +272,7 @@ def test_time_limit_stops_before_an_epoch_that_would_overrun_it(tmp_path):
         ends.append(epoch)
     # epoch 3 ends at 9 s: a 4th would end at 12 s > 10 s, so the run stops after epoch 3
     assert ends == [1, 2] and epoch == 3 and "time limit 10 s" in said[0]
-    assert not io.has_checkpoint(tmp_path)            # every 0: no checkpoint, said so
+    assert not checkpoint.has_checkpoint(tmp_path)            # every 0: no checkpoint, said so
     assert "no checkpoint" in said[-1]
     now[0] = 0.0
     stop = cli.StopAtEpochEnd(say=said.append, time_limit=10.0, clock=lambda: now[0])
@@ -280,7 +280,7 @@ def test_time_limit_stops_before_an_epoch_that_would_overrun_it(tmp_path):
         now[0] += 3.0
         if stop.end_epoch(tmp_path, state, epoch, 5, every=5):
             break
-    assert epoch == 3 and io.has_checkpoint(tmp_path)  # saved on stopping, not every 5 epochs
+    assert epoch == 3 and checkpoint.has_checkpoint(tmp_path)  # saved on stopping, not every 5 epochs
     # before its first save a run keeps room for one, reckoned from the state's bytes: at 24
     # bytes/s the 24-byte state takes ≈ 1 s, so epoch 2 (6 s) + 3 s + 2 × 1 s > 10 s stops it
     now[0] = 0.0
@@ -302,24 +302,24 @@ def test_checkpoint_file_round_trip_and_mismatch(tmp_path):
     state of another shape or leaf set is refused by the leaf's path."""
     import jax
     import jax.numpy as jnp
-    from mjxa2.core import io
+    from mjxa2.core import checkpoint, runfiles
 
     state = {"w": jnp.arange(6.0).reshape(2, 3), "key": jax.random.PRNGKey(3), "n": 7,
              "done": jnp.array([True, False])}
-    io.save_checkpoint(tmp_path, state, {"epoch": 3})
-    back = io.load_checkpoint(tmp_path, state)
+    checkpoint.save_checkpoint(tmp_path, state, {"epoch": 3})
+    back = checkpoint.load_checkpoint(tmp_path, state)
     assert back["n"] == 7 and isinstance(back["n"], int)
     for a, b in zip(jax.tree.leaves(back), jax.tree.leaves(state)):
         assert np.asarray(a).dtype == np.asarray(b).dtype and np.array_equal(a, b)
-    assert io.read_checkpoint_meta(tmp_path) == {"epoch": 3}
-    with pytest.raises(io.RunFileError, match=r"leaf \['w'\] is float32\[2, 3\] in the file, "
+    assert checkpoint.read_checkpoint_meta(tmp_path) == {"epoch": 3}
+    with pytest.raises(runfiles.RunFileError, match=r"leaf \['w'\] is float32\[2, 3\] in the file, "
                                               r"the run's state has float32\[3, 3\]"):
-        io.load_checkpoint(tmp_path, {**state, "w": jnp.zeros((3, 3))})
-    with pytest.raises(io.RunFileError, match="the run's state has \"\\['x'\\]\", the file has not"):
-        io.load_checkpoint(tmp_path, {**state, "x": jnp.zeros(1)})
-    with pytest.raises(io.RunFileError, match="the file has \"\\['w'\\]\", the run's state has not"):
-        io.load_checkpoint(tmp_path, {k: v for k, v in state.items() if k != "w"})
-    assert sorted(p.name for p in tmp_path.iterdir()) == [io.CHECKPOINT]   # no .tmp left
+        checkpoint.load_checkpoint(tmp_path, {**state, "w": jnp.zeros((3, 3))})
+    with pytest.raises(runfiles.RunFileError, match="the run's state has \"\\['x'\\]\", the file has not"):
+        checkpoint.load_checkpoint(tmp_path, {**state, "x": jnp.zeros(1)})
+    with pytest.raises(runfiles.RunFileError, match="the file has \"\\['w'\\]\", the run's state has not"):
+        checkpoint.load_checkpoint(tmp_path, {k: v for k, v in state.items() if k != "w"})
+    assert sorted(p.name for p in tmp_path.iterdir()) == [checkpoint.CHECKPOINT]   # no .tmp left
 
 
 def test_a_signal_during_a_checkpoint_save_lets_the_save_finish(tmp_path, monkeypatch):
@@ -327,20 +327,20 @@ def test_a_signal_during_a_checkpoint_save_lets_the_save_finish(tmp_path, monkey
     device call) no longer aborts the save: the checkpoint lands and the run stops after it; a
     second signal outside a save still interrupts at once."""
     from mjxa2.cli import common as cli
-    from mjxa2.core import io
+    from mjxa2.core import checkpoint
 
     said = []
     stop = cli.StopAtEpochEnd(say=said.append, clock=lambda: 0.0)
     stop._handle(None, None)                      # the first signal: stop at the epoch's end
-    real_save = io.save_checkpoint
+    real_save = checkpoint.save_checkpoint
 
     def save_hit_by_a_signal(out, state, *meta):
         stop._handle(None, None)                  # arrives mid-save: must not raise
         real_save(out, state, *meta)
 
-    monkeypatch.setattr(io, "save_checkpoint", save_hit_by_a_signal)
+    monkeypatch.setattr(checkpoint, "save_checkpoint", save_hit_by_a_signal)
     assert stop.end_epoch(tmp_path, {"w": np.arange(3.0)}, 1, 5, every=5)
-    assert io.has_checkpoint(tmp_path) and "checkpoint save first" in said[1]
+    assert checkpoint.has_checkpoint(tmp_path) and "checkpoint save first" in said[1]
     with pytest.raises(KeyboardInterrupt):
         stop._handle(None, None)
 
@@ -350,7 +350,7 @@ def test_uof_run_stops_at_its_time_limit_and_resumes(tmp_path, capsys):
     checkpoint after it and stops; --resume continues it to its last epoch; --also adds a
     grid point, which eval.py --select picks; eval.py --test-on tests the policies zero-shot on
     RBS 1 and refuses tasks of other shapes and non-UOF runs."""
-    from mjxa2.core import io
+    from mjxa2.core import checkpoint, metrics
 
     run = tmp_path / "uof"
     tiny = ["uof", "--task", "1", "--cycles", "1", "--episodes", "2", "--updates", "2",
@@ -359,10 +359,10 @@ def test_uof_run_stops_at_its_time_limit_and_resumes(tmp_path, capsys):
     assert train.main(tiny + ["--time-limit", "0.001"]) == 0
     out = capsys.readouterr().out
     assert "time limit 0.001 s" in out and "stopped after epoch 1" in out
-    assert [r["epoch"] for r in io.load_metrics(run)] == [1] and io.has_checkpoint(run)
+    assert [r["epoch"] for r in metrics.load_metrics(run)] == [1] and checkpoint.has_checkpoint(run)
     assert train.main(tiny + ["--resume"]) == 0
     assert "resumed from epoch 1" in capsys.readouterr().out
-    rows = io.load_metrics(run)
+    rows = metrics.load_metrics(run)
     assert [r["epoch"] for r in rows] == [1, 2]
     assert {"success", "low_success", "env_steps"} <= set(rows[-1])
     assert len(rows[-1]["success"]) == 2          # demo 0.75 and, from --also, 0.25
@@ -400,14 +400,14 @@ def test_hac_run_reports_the_every_goal_tests(tmp_path, capsys):
     """``train.py hac`` end to end on task 1 (one tiny epoch): its tests of every subtask's
     goal (⌈2 / 3⌉ = 1 episode per goal) reach the epoch line and metrics.jsonl; eval.py
     --test-on rbs1 tests its checkpoint zero-shot on RBS 1."""
-    from mjxa2.core import io
+    from mjxa2.core import metrics
 
     run = tmp_path / "hac"
     assert train.main(["hac", "--task", "1", "--cycles", "1", "--episodes", "2", "--updates", "2",
                        "--test-episodes", "2", "--buffer", "2000", "--seeds", "1", "--epochs", "1",
                        "--quiet", "--out", str(run)]) == 0
     assert "every goal" in capsys.readouterr().out
-    (row,) = io.load_metrics(run)
+    (row,) = metrics.load_metrics(run)
     by_goal = np.asarray(row["success_by_goal"])
     assert by_goal.shape == (1, 3) and set(by_goal.ravel()) <= {0.0, 1.0}
     np.testing.assert_allclose(row["success_all_goals"], by_goal.mean(1), atol=1e-6)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import envs_mjx
-from mjxa2.core import io, replay
+from mjxa2.core import checkpoint, replay
 from mjxa2.a2 import loop, sweep
 from mjxa2.agents import dqn
 
@@ -47,8 +47,8 @@ def test_shapes_and_no_retracing(setup, tmp_path):
     assert traces["n"] == 1, "train_epoch was traced more than once"
     # a restored checkpoint (numpy leaves) is the same program's input: no new trace, so a
     # resumed run hits the persistent compilation cache instead of compiling its epoch again
-    io.save_checkpoint(tmp_path, ts)
-    epoch(io.load_checkpoint(tmp_path, ts))
+    checkpoint.save_checkpoint(tmp_path, ts)
+    epoch(checkpoint.load_checkpoint(tmp_path, ts))
     assert traces["n"] == 1, "the restored state has other avals (dtype or weak type)"
     assert m["success"].shape == (2,) and m["subgoal_success"].shape == (2, 3)
     assert m["exploration"].shape == (2, 3) and m["cap"].shape == (2,)

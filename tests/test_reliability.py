@@ -114,8 +114,8 @@ def test_resume_refuses_a_damaged_checkpoint(capsys, run, damage, match):
         ck.write_bytes(b"")
     elif damage == "old_format":      # the leaves alone, in tree order (no header of paths)
         import jax
-        from mjxa2.core import io
-        state = io.load_checkpoint(run, _template(run))
+        from mjxa2.core import checkpoint
+        state = checkpoint.load_checkpoint(run, _template(run))
         with open(ck, "wb") as f:
             for leaf in jax.tree.leaves(state):
                 np.save(f, np.asarray(leaf))
@@ -127,11 +127,11 @@ def test_resume_refuses_a_damaged_checkpoint(capsys, run, damage, match):
 
 def _template(run: Path):
     from mjxa2.cli import common as cli
-    from mjxa2.core import io
+    from mjxa2.core import runfiles
     from mjxa2.a2 import loop
     from mjxa2.agents import make
 
-    cfg = io.load_config(run)
+    cfg = runfiles.load_config(run)
     env = cli.make_env(cfg)
     init, _ = loop.vmapped(env, make(cfg["agent"], env), cli.run_config(cfg))
     return cli.a2_template(init, cfg["members"])
@@ -257,7 +257,7 @@ def test_a_checkpoint_restores_by_tree_path(tmp_path):
     silently; a renamed leaf is refused, naming it."""
     import jax.numpy as jnp
     from flax import struct
-    from mjxa2.core import io
+    from mjxa2.core import checkpoint, runfiles
 
     @struct.dataclass
     class Old:
@@ -274,23 +274,23 @@ def test_a_checkpoint_restores_by_tree_path(tmp_path):
         mean: jnp.ndarray
         scale: jnp.ndarray
 
-    io.save_checkpoint(tmp_path, Old(mean=jnp.zeros(3), std=jnp.ones(3)))
-    back = io.load_checkpoint(tmp_path, Reordered(std=jnp.zeros(3), mean=jnp.zeros(3)))
+    checkpoint.save_checkpoint(tmp_path, Old(mean=jnp.zeros(3), std=jnp.ones(3)))
+    back = checkpoint.load_checkpoint(tmp_path, Reordered(std=jnp.zeros(3), mean=jnp.zeros(3)))
     np.testing.assert_array_equal(back.mean, np.zeros(3))
     np.testing.assert_array_equal(back.std, np.ones(3))
-    with pytest.raises(io.RunFileError, match=r"the run's state has '\.scale', the file has not; "
+    with pytest.raises(runfiles.RunFileError, match=r"the run's state has '\.scale', the file has not; "
                                               r"the file has '\.std', the run's state has not"):
-        io.load_checkpoint(tmp_path, Renamed(mean=jnp.zeros(3), scale=jnp.zeros(3)))
+        checkpoint.load_checkpoint(tmp_path, Renamed(mean=jnp.zeros(3), scale=jnp.zeros(3)))
 
 
 def test_atomic_writes_leave_the_old_file_when_a_write_fails(tmp_path, monkeypatch):
     """A write that dies part-way (here: raises after some bytes) leaves the previous file
     byte-identical and no temporary file; appending a metrics row rewrites the file whole."""
-    from mjxa2.core import io
+    from mjxa2.core import checkpoint, metrics, runfiles
 
-    io.save_config(tmp_path, {"a": 1})
-    io.append_metrics(tmp_path, {"epoch": 1, "x": 0.5})
-    io.save_checkpoint(tmp_path, {"w": np.arange(4.0)}, {"epoch": 1})
+    runfiles.save_config(tmp_path, {"a": 1})
+    metrics.append_metrics(tmp_path, {"epoch": 1, "x": 0.5})
+    checkpoint.save_checkpoint(tmp_path, {"w": np.arange(4.0)}, {"epoch": 1})
     before = snapshot(tmp_path)
 
     def dies(f):
@@ -299,10 +299,10 @@ def test_atomic_writes_leave_the_old_file_when_a_write_fails(tmp_path, monkeypat
 
     for name in ("config.json", "metrics.jsonl", "checkpoint.npys"):
         with pytest.raises(OSError):
-            io.atomic_write(tmp_path / name, dies)
+            runfiles.atomic_write(tmp_path / name, dies)
     assert snapshot(tmp_path) == before
-    io.append_metrics(tmp_path, {"epoch": 2, "x": 0.25})
-    assert [r["epoch"] for r in io.load_metrics(tmp_path)] == [1, 2]
+    metrics.append_metrics(tmp_path, {"epoch": 2, "x": 0.25})
+    assert [r["epoch"] for r in metrics.load_metrics(tmp_path)] == [1, 2]
 
 
 # --- SIGKILL at random moments ----------------------------------------------------------------
@@ -338,18 +338,18 @@ def test_sigkill_during_a_checkpoint_write_and_an_epoch_then_resume_is_exact(don
     the epoch-1 checkpoint whole; resumed and killed again at a random moment of its next
     epoch (after its second, within an epoch's time), then resumed to the end, it has the
     uninterrupted run's metrics bit for bit."""
-    from mjxa2.core import io
+    from mjxa2.core import checkpoint, metrics, runfiles
 
     run = tmp_path / "killed"
-    tmp = run / (io.CHECKPOINT + ".tmp")
+    tmp = run / (checkpoint.CHECKPOINT + ".tmp")
     proc = _start(run, EPOCHS, False)
     # the second save: a checkpoint exists and its successor is being written
-    caught = _kill_when(proc, lambda: tmp.exists() and (run / io.CHECKPOINT).exists(),
-                        fast=lambda: (run / io.CHECKPOINT).exists())
+    caught = _kill_when(proc, lambda: tmp.exists() and (run / checkpoint.CHECKPOINT).exists(),
+                        fast=lambda: (run / checkpoint.CHECKPOINT).exists())
     assert caught, f"the run ended before its second checkpoint write: {proc.stderr.read()[-2000:]}"
-    assert io.read_checkpoint_meta(run)["epoch"] == 1      # the old checkpoint, whole
+    assert checkpoint.read_checkpoint_meta(run)["epoch"] == 1      # the old checkpoint, whole
     assert _rows(run) == 2                                 # epoch 2's row, before its save
-    wall = [r["wall_s"] for r in io.load_metrics(done_run)]   # epoch 2's save + epoch 3
+    wall = [r["wall_s"] for r in metrics.load_metrics(done_run)]   # epoch 2's save + epoch 3
     delay = random.Random(os.urandom(8)).uniform(0.0, 0.8 * (wall[2] - wall[1]))
     proc = _start(run, EPOCHS, True)
     seen = {}
@@ -364,6 +364,6 @@ def test_sigkill_during_a_checkpoint_write_and_an_epoch_then_resume_is_exact(don
 
     assert _kill_when(proc, during_epoch_3, fast=lambda: "truncated" in seen), (
         f"the resumed run ended before its kill ({delay:.2f} s into epoch 3)")
-    io.load_config(run), io.load_metrics(run)                  # whole, whatever the moment
+    runfiles.load_config(run), metrics.load_metrics(run)                  # whole, whatever the moment
     assert train.main(LITTLE + ["--epochs", str(EPOCHS), "--out", str(run), "--resume"]) == 0
-    assert strip(io.load_metrics(run)) == strip(io.load_metrics(done_run)), f"delay {delay:.2f} s"
+    assert strip(metrics.load_metrics(run)) == strip(metrics.load_metrics(done_run)), f"delay {delay:.2f} s"

@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjxa2.core import io, replay
+from mjxa2.core import checkpoint, replay
 from mjxa2.uof import framework as uof
 
 
@@ -246,8 +246,8 @@ def test_parallel_training_learns_both_levels_on_the_toy_task(tmp_path):
 def assert_restores_as_the_same_program(st, tmp_path):
     """A checkpoint loads with its template's avals (weak types included): the resumed epoch
     is the compiled one, not a new program."""
-    io.save_checkpoint(tmp_path, st)
-    restored = io.load_checkpoint(tmp_path, st)
+    checkpoint.save_checkpoint(tmp_path, st)
+    restored = checkpoint.load_checkpoint(tmp_path, st)
     assert [jax.typeof(x) for x in jax.tree.leaves(restored)] == [
         jax.typeof(x) for x in jax.tree.leaves(st)]
 
@@ -267,9 +267,9 @@ def test_eval_memory_of_a_uof_run_counts_its_buffers(tmp_path, capsys):
     _sys.path.insert(0, str(root))
     import eval as eval_cli
     from mjxa2.cli import uof as cli_uof
-    from mjxa2.core import io
+    from mjxa2.core import runfiles
     args = cli_uof.build_parser().parse_args(["--task", "1", "--seeds", "2", "--buffer", "5000"])
-    io.save_config(tmp_path, cli_uof.validate(args))
+    runfiles.save_config(tmp_path, cli_uof.validate(args))
     assert eval_cli.main([str(tmp_path), "--memory"]) == 0
     out = capsys.readouterr().out.splitlines()
     low = next(line for line in out if line.startswith("low level"))
@@ -568,8 +568,8 @@ def test_a_toy_run_under_the_authors_rules_resumes_bitwise(tmp_path):
     fresh = lambda: init(jax.random.split(jax.random.PRNGKey(0), 1),
                          jax.tree.map(lambda x: x[None], uof.params()))
     st, _ = epoch(fresh())
-    io.save_checkpoint(tmp_path, st)
+    checkpoint.save_checkpoint(tmp_path, st)
     straight, m = jax.device_get(epoch(st))
-    resumed, m2 = jax.device_get(epoch(io.load_checkpoint(tmp_path, fresh())))
+    resumed, m2 = jax.device_get(epoch(checkpoint.load_checkpoint(tmp_path, fresh())))
     for a, b in zip(jax.tree.leaves((straight, m)), jax.tree.leaves((resumed, m2))):
         np.testing.assert_array_equal(a, b)

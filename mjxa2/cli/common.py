@@ -118,13 +118,13 @@ def check_resumed_config(prog: str, out, config: dict, physics_impl: str, ignore
     before they existed lacks (the values it ran with). Exits 2 with one line where the run
     files are missing or damaged, or where the two differ in a key other than ``ignore``.
     Returns the recorded config."""
-    from mjxa2.core import io
+    from mjxa2.core import checkpoint, runfiles
 
-    if not io.has_checkpoint(out) or not (out / io.CONFIG).exists():
+    if not checkpoint.has_checkpoint(out) or not (out / runfiles.CONFIG).exists():
         fail(prog, f"--resume: no run with a checkpoint in {out}")
     try:
-        old = io.load_config(out)
-    except io.RunFileError as e:
+        old = runfiles.load_config(out)
+    except runfiles.RunFileError as e:
         fail(prog, str(e))
     keep_recorded_impl(config, old, physics_impl)
     for key in ("env", "agent_config"):     # the task and agent as the run recorded them
@@ -133,7 +133,7 @@ def check_resumed_config(prog: str, out, config: dict, physics_impl: str, ignore
     for k, v in (legacy or {}).items():
         old.get("run", {}).setdefault(k, v)
     diff = sorted(k for k in set(old) | set(config) if k not in ignore
-                  and io.to_jsonable(old.get(k)) != io.to_jsonable(config.get(k)))
+                  and runfiles.to_jsonable(old.get(k)) != runfiles.to_jsonable(config.get(k)))
     if diff:
         fail(prog, f"--resume: {out} holds a different run (differs in: {', '.join(diff)})")
     return old
@@ -161,13 +161,13 @@ def a2_template(init, members: list[dict]):
 def load_a2_checkpoint(run_dir, config: dict, env):
     """``(agent, TrainState)`` of an A2 run's checkpoint (members on the leading axis), the
     state's shapes from ``jax.eval_shape`` of its init: nothing is compiled to read it."""
-    from mjxa2.core import io
+    from mjxa2.core import checkpoint
     from mjxa2.a2 import loop
     from mjxa2.agents import make as make_agent
 
     agent = make_agent(config["agent"], env)
     init, _ = loop.vmapped(env, agent, run_config(config))
-    return agent, io.load_checkpoint(run_dir, a2_template(init, config["members"]))
+    return agent, checkpoint.load_checkpoint(run_dir, a2_template(init, config["members"]))
 
 
 def check_out(prog: str, out) -> None:
@@ -189,19 +189,19 @@ def check_resume(prog: str, out, config: dict, template, epochs: int) -> tuple[i
     against its config (the digest in its header), and ``epochs`` against the epochs done.
     Returns ``(epochs done, nothing to do)``; exits 2 with one line naming the file and the
     problem, or where ``epochs`` is fewer than those done."""
-    from mjxa2.core import io
+    from mjxa2.core import checkpoint, metrics, runfiles
 
     try:
-        meta = io.check_checkpoint(out, template)
+        meta = checkpoint.check_checkpoint(out, template)
         done = meta.get("epoch")
         if type(done) is not int or done < 0:
-            raise io.RunFileError(f"{out / io.CHECKPOINT}: its header has no epoch count")
-        if meta.get("run") != io.run_digest(config):
-            raise io.RunFileError(f"{out / io.CHECKPOINT}: another run's checkpoint (its run "
-                                  f"digest {meta.get('run')} is not {io.run_digest(config)}, "
-                                  f"that of {out / io.CONFIG})")
-        io.check_epochs(out, io.load_metrics(out), done)
-    except io.RunFileError as e:
+            raise runfiles.RunFileError(f"{out / checkpoint.CHECKPOINT}: its header has no epoch count")
+        if meta.get("run") != runfiles.run_digest(config):
+            raise runfiles.RunFileError(f"{out / checkpoint.CHECKPOINT}: another run's checkpoint (its run "
+                                  f"digest {meta.get('run')} is not {runfiles.run_digest(config)}, "
+                                  f"that of {out / runfiles.CONFIG})")
+        metrics.check_epochs(out, metrics.load_metrics(out), done)
+    except runfiles.RunFileError as e:
         fail(prog, str(e))
     if epochs < done:
         fail(prog, f"--resume --epochs {epochs}: {out} has finished {done} epochs; give "
@@ -213,9 +213,9 @@ def check_agent_config(prog: str, out, recorded: dict, current: dict) -> None:
     """Exit 2 (before anything is compiled) where the agent this code builds for a resumed run
     is not the one it recorded — a setting changed, or added since the run was made (e.g.
     DQN's input normalisation): the checkpoint would be trained on under other rules."""
-    from mjxa2.core import io
+    from mjxa2.core import runfiles
 
-    new, old = io.to_jsonable(current), io.to_jsonable(recorded)
+    new, old = runfiles.to_jsonable(current), runfiles.to_jsonable(recorded)
     diff = sorted(k for k in set(new) | set(old) if new.get(k, "<absent>") != old.get(k, "<absent>"))
     if diff:
         fail(prog, f"--resume: {out} was trained with other agent settings than this code "
@@ -227,11 +227,11 @@ def check_state_epoch(prog: str, out, state, done: int) -> None:
     """Exit 2 where a restored state's epoch counter is not its checkpoint header's."""
     import numpy as np
 
-    from mjxa2.core import io
+    from mjxa2.core import checkpoint
 
     epoch = int(np.asarray(state.epoch).reshape(-1)[0])
     if epoch != done:
-        fail(prog, f"{out / io.CHECKPOINT}: its state is at epoch {epoch}, its header says {done}")
+        fail(prog, f"{out / checkpoint.CHECKPOINT}: its state is at epoch {epoch}, its header says {done}")
 
 
 def physics_worlds(config: dict, num_subgoals: int) -> int:
@@ -353,7 +353,7 @@ class StopAtEpochEnd:
         the last and when a stop was asked (``every`` 0: never); True when the run stops here."""
         import jax
 
-        from mjxa2.core import io
+        from mjxa2.core import checkpoint
 
         now = self._clock()
         if self.time_limit and not self.asked and epoch < epochs:
@@ -367,14 +367,14 @@ class StopAtEpochEnd:
         if every and (epoch % every == 0 or epoch == epochs or self.asked):
             self._saving = True
             try:
-                io.save_checkpoint(out, state, {"epoch": epoch, **self.meta})
+                checkpoint.save_checkpoint(out, state, {"epoch": epoch, **self.meta})
             finally:
                 self._saving = False
             self._save_s = self._clock() - now
         self._mark = self._clock()
         if self.asked:
             self._say(f"stopped after epoch {epoch}" + (
-                f" (checkpoint {io.checkpoint_bytes(out) / 1e9:.2f} GB saved in "
+                f" (checkpoint {checkpoint.checkpoint_bytes(out) / 1e9:.2f} GB saved in "
                 f"{self._save_s:.1f} s); continue with --resume --out {out}" if every
                 else " (no checkpoint: --checkpoint-every 0)"))
         return self.asked

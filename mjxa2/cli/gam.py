@@ -6,7 +6,7 @@ the GAM pipeline of thesis ch. 6 (Algorithm 3), one stage at a time or all four 
   to train) on the recorded grasps, ``--seeds`` seeds in one program → ``policy.npys``,
   ``policy_metrics.jsonl``; a run stopped mid-way resumes from its last finished epoch
   (``policy_partial.npys``, kept until the policy is saved) when run again with the same options
-  (both :func:`mjxa2.core.io.save_checkpoint` files: tree paths checked on restore);
+  (both :func:`mjxa2.core.checkpoint.save_checkpoint` files: tree paths checked on restore);
 * ``gap``: every recorded grasp labelled by the greedy policy of the first seed
   (:meth:`envs_mjx.hooks.hook_manip.HookManip.label_grasps`) → ``labels.npz`` (the policy stage's
   evaluation saves them; a policy trained before that is run again here); GAP
@@ -216,32 +216,32 @@ def validate(args) -> dict:
 # --- run-directory helpers -----------------------------------------------------------------------
 def _json(path: Path) -> dict:
     """The JSON object in ``path`` ({} where there is none); exit 2 naming a damaged file."""
-    from mjxa2.core import io
+    from mjxa2.core import runfiles
     if not path.exists():
         return {}
     try:
-        value = io.read_json(path)
+        value = runfiles.read_json(path)
         if not isinstance(value, dict):
-            raise io.RunFileError(f"{path}: not a JSON object")
-    except io.RunFileError as e:
+            raise runfiles.RunFileError(f"{path}: not a JSON object")
+    except runfiles.RunFileError as e:
         fail(str(e))
     return value
 
 
 def _rows(out: Path) -> list[dict]:
     """The policy stage's metrics rows; exit 2 naming a damaged line."""
-    from mjxa2.core import io
+    from mjxa2.core import metrics, runfiles
     try:
-        return io.load_metrics(out, POLICY_METRICS)
-    except io.RunFileError as e:
+        return metrics.load_metrics(out, POLICY_METRICS)
+    except runfiles.RunFileError as e:
         fail(str(e))
 
 
 def _update_json(path: Path, section: str, value) -> None:
-    from mjxa2.core import io
+    from mjxa2.core import runfiles
     old = _json(path)
-    old[section] = _finite(io.to_jsonable(value))
-    io.write_text(path, json.dumps(old, indent=2) + "\n")
+    old[section] = _finite(runfiles.to_jsonable(value))
+    runfiles.write_text(path, json.dumps(old, indent=2) + "\n")
 
 
 def _finite(x):
@@ -264,8 +264,8 @@ def _save_config(out: Path, config: dict, stage: str) -> None:
                                          "seed": config["seed"]}
     elif stage in STAGES:                       # evaluate uses the saved policy settings
         old[stage] = config[stage]
-    from mjxa2.core import io
-    io.write_text(path, json.dumps(io.to_jsonable(old), indent=2) + "\n")
+    from mjxa2.core import runfiles
+    runfiles.write_text(path, json.dumps(runfiles.to_jsonable(old), indent=2) + "\n")
 
 
 def _task(out: Path, actions: str):
@@ -338,7 +338,7 @@ def stage_policy(out: Path, config: dict, log) -> dict:
     import numpy as np
 
     from mjxa2.gam import policy as gam, data as gam_data
-    from mjxa2.core import io
+    from mjxa2.core import checkpoint, metrics, runfiles
     pcfg = config["policy"]
     scene, manip, arrays, _ = _task(out, pcfg["actions"])
     t0 = time.time()
@@ -346,7 +346,7 @@ def stage_policy(out: Path, config: dict, log) -> dict:
         result = {"actions": "slm", "trained": False,
                   "recorded": _evaluate(config, manip, arrays, None, None, log, out)}
         _update_json(out / METRICS, "policy", result)
-        io.save_checkpoint(out, {}, {"actions": "slm"}, POLICY)   # last: the "done" mark
+        checkpoint.save_checkpoint(out, {}, {"actions": "slm"}, POLICY)   # last: the "done" mark
         return result
     if len(arrays["hook"]) == 0:
         fail(f"{out / GRASPS} holds no grasp to train on")
@@ -366,7 +366,7 @@ def stage_policy(out: Path, config: dict, log) -> dict:
     options = {"policy": pcfg, "seed": config["seed"]}
     try:
         done, ts, wall0 = load_partial(out, options, shapes)
-    except io.RunFileError as e:
+    except runfiles.RunFileError as e:
         fail(str(e))
     if done:
         log(f"policy: resumed after epoch {done}/{n_epochs} ({out / PARTIAL})")
@@ -381,12 +381,12 @@ def stage_policy(out: Path, config: dict, log) -> dict:
         m = {k: np.asarray(v).mean(axis=-1) for k, v in jax.device_get(m).items()}
         row = {"epoch": e + 1, "env_steps": np.asarray(ts.env_steps),
                "wall_s": round(time.time() - t0, 2), **m}
-        io.append_metrics(out, row, POLICY_METRICS)
+        metrics.append_metrics(out, row, POLICY_METRICS)
         log(f"policy epoch {e + 1}/{n_epochs}: env steps {int(np.mean(ts.env_steps))}, "
             f"separated {np.mean(m['separated']):.3f}, dropped {np.mean(m['dropped']):.3f}, "
             f"return {np.mean(m['return']):.2f}")
         save_partial(out, options, e + 1, ts, time.time() - t0)
-    last = io.load_metrics(out, POLICY_METRICS)[-1]       # the final epoch's metrics
+    last = metrics.load_metrics(out, POLICY_METRICS)[-1]       # the final epoch's metrics
     m = {k: np.asarray(v) for k, v in last.items() if k not in ("epoch", "env_steps", "wall_s")}
     result = {"actions": pcfg["actions"], "trained": True, "epochs": n_epochs,
               "env_steps": np.asarray(ts.env_steps), "updates": np.asarray(ts.agent.updates),
@@ -394,7 +394,7 @@ def stage_policy(out: Path, config: dict, log) -> dict:
               "recorded": _evaluate(config, manip, arrays, agent, ts.agent, log, out)}
     result["wall_s"] = round(time.time() - t0, 2)
     _update_json(out / METRICS, "policy", result)
-    io.save_checkpoint(out, ts.agent, {"actions": pcfg["actions"]}, POLICY)   # "done" mark
+    checkpoint.save_checkpoint(out, ts.agent, {"actions": pcfg["actions"]}, POLICY)   # "done" mark
     (out / PARTIAL).unlink(missing_ok=True)
     return result
 
@@ -402,10 +402,10 @@ def stage_policy(out: Path, config: dict, log) -> dict:
 def save_partial(out: Path, options: dict, epochs: int, ts, wall_s: float) -> None:
     """The policy stage's whole training state (networks, optimiser, buffer, RNG) after
     ``epochs`` epochs, with the options it was trained under (policy options, seed) in its
-    header: :func:`mjxa2.core.io.save_checkpoint`, atomic, so a run killed at any moment (a GPU
+    header: :func:`mjxa2.core.checkpoint.save_checkpoint`, atomic, so a run killed at any moment (a GPU
     call's limit) resumes from its last epoch."""
-    from mjxa2.core import io
-    io.save_checkpoint(out, ts, {"epochs": epochs, "wall_s": round(wall_s, 2),
+    from mjxa2.core import checkpoint
+    checkpoint.save_checkpoint(out, ts, {"epochs": epochs, "wall_s": round(wall_s, 2),
                                  "options": options}, PARTIAL)
 
 
@@ -413,19 +413,19 @@ def load_partial(out: Path, options: dict, template):
     """``(epochs done, state, wall s)`` from :func:`save_partial`'s file when it was written
     under the same ``options``; else ``(0, template, 0.0)`` (a fresh start). The metrics
     file keeps the rows of the epochs done. A damaged file, or one whose tree paths, shapes
-    or dtypes differ from ``template``'s, raises :class:`mjxa2.core.io.RunFileError`."""
-    from mjxa2.core import io
+    or dtypes differ from ``template``'s, raises :class:`mjxa2.core.runfiles.RunFileError`."""
+    from mjxa2.core import checkpoint, metrics, runfiles
     if not (out / PARTIAL).exists():
         return 0, template, 0.0
-    meta = io.check_checkpoint(out, template, PARTIAL)
-    if meta.get("options") != json.loads(json.dumps(io.to_jsonable(options))):
+    meta = checkpoint.check_checkpoint(out, template, PARTIAL)
+    if meta.get("options") != json.loads(json.dumps(runfiles.to_jsonable(options))):
         return 0, template, 0.0
     done = meta.get("epochs")
     if type(done) is not int or done < 1:
-        raise io.RunFileError(f"{out / PARTIAL}: its header has no epoch count")
-    io.check_epochs(out, io.load_metrics(out, POLICY_METRICS), done, POLICY_METRICS)
-    state = io.load_checkpoint(out, template, PARTIAL)
-    io.truncate_metrics(out, done, POLICY_METRICS)
+        raise runfiles.RunFileError(f"{out / PARTIAL}: its header has no epoch count")
+    metrics.check_epochs(out, metrics.load_metrics(out, POLICY_METRICS), done, POLICY_METRICS)
+    state = checkpoint.load_checkpoint(out, template, PARTIAL)
+    metrics.truncate_metrics(out, done, POLICY_METRICS)
     return done, state, meta.get("wall_s", 0.0)
 
 
@@ -439,7 +439,7 @@ def _evaluate(config: dict, manip, arrays: dict, agent, states, log, out: Path |
     import numpy as np
 
     from mjxa2.gam import policy as gam, data as gam_data
-    from mjxa2.core import io
+    from mjxa2.core import runfiles
     t = time.time()
     task = gam_data.FromRestart(manip)
     grasps = gam_data.restart_grasps(arrays)
@@ -456,7 +456,7 @@ def _evaluate(config: dict, manip, arrays: dict, agent, states, log, out: Path |
     res["grasps"] = int(len(arrays["hook"]))
     if out is not None:                     # the first seed's outcomes are GAP's labels
         first = {k: np.asarray(v) for k, v in labels[0]._asdict().items()}
-        io.atomic_write(out / LABELS, lambda f: np.savez_compressed(f, **first))
+        runfiles.atomic_write(out / LABELS, lambda f: np.savez_compressed(f, **first))
         res["labels"] = LABELS
     res["wall_s"] = round(time.time() - t, 2)
     log(f"greedy {manip.cfg.action_set} on {res['grasps']} recorded grasps: separated "
@@ -469,13 +469,13 @@ def _saved_policy(out: Path, manip, pcfg: dict):
     """``(agent, states)``: the policy stage's agent and its seeds' saved states."""
     import jax
 
-    from mjxa2.core import io
+    from mjxa2.core import checkpoint, runfiles
     agent = _agent(manip, pcfg)
     template = jax.eval_shape(lambda: jax.vmap(agent.init)(
         jax.random.split(jax.random.PRNGKey(0), pcfg["seeds"])))
     try:
-        return agent, io.load_checkpoint(out, template, POLICY)
-    except io.RunFileError as e:
+        return agent, checkpoint.load_checkpoint(out, template, POLICY)
+    except runfiles.RunFileError as e:
         fail(str(e))
 
 
@@ -514,7 +514,7 @@ def stage_gap(out: Path, config: dict, log) -> dict:
     from flax import serialization
 
     from mjxa2.gam import data as gam_data, gap
-    from mjxa2.core import io
+    from mjxa2.core import runfiles
     old = _json(out / "config.json")
     pcfg = old.get("policy", config["policy"])
     gcfg = config["gap"]
@@ -536,7 +536,7 @@ def stage_gap(out: Path, config: dict, log) -> dict:
         lab = _jit(config, lambda g: task.label_grasps(policy, g, min(gcfg["label_batch"],
                                                                   len(arrays["hook"]))))(grasps)
         lab = {k: np.asarray(v) for k, v in lab._asdict().items()}
-        io.atomic_write(out / LABELS, lambda f: np.savez_compressed(f, **lab))
+        runfiles.atomic_write(out / LABELS, lambda f: np.savez_compressed(f, **lab))
     t_label = time.time() - t0
     log(f"{'labels of the policy stage' if saved else 'labelled'}: {len(lab['separated'])} "
         f"grasps in {t_label:.1f} s: separated "
@@ -550,7 +550,7 @@ def stage_gap(out: Path, config: dict, log) -> dict:
                         steps=gcfg["steps"])
     params, losses = gap.train(jax.random.PRNGKey(config["seed"] + 2), jnp.asarray(x[train]),
                                labels, net)
-    io.atomic_write(out / GAP, lambda f: f.write(
+    runfiles.atomic_write(out / GAP, lambda f: f.write(
         serialization.msgpack_serialize(jax.device_get(params))))
     pred = jax.device_get(gap.predict(params, x[test], net))
     result = {"grasps": int(len(x)), "train": int(train.sum()), "test": int(test.sum()),
@@ -637,6 +637,6 @@ def main(argv=None) -> int:
 
 
 def _short(result: dict) -> dict:
-    from mjxa2.core import io
-    return {k: v for k, v in io.to_jsonable(result).items() if not isinstance(v, list)
+    from mjxa2.core import runfiles
+    return {k: v for k, v in runfiles.to_jsonable(result).items() if not isinstance(v, list)
             or len(v) <= 4}

@@ -323,8 +323,8 @@ def program(config: dict):
     """The run's env, option task and jitted ``init`` / ``train_epoch``, built once per process
     for each run (its config less the resumable keys): a ``--resume`` in the same process, as
     the tests' stop-and-resume, reuses the traced epoch instead of tracing it again."""
-    from mjxa2.core import io
-    key = json.dumps(io.to_jsonable({k: v for k, v in config.items() if k not in _RESUMABLE}),
+    from mjxa2.core import runfiles
+    key = json.dumps(runfiles.to_jsonable({k: v for k, v in config.items() if k not in _RESUMABLE}),
                      sort_keys=True)
     if key not in _PROGRAMS:
         env = cli.make_env(config)
@@ -338,7 +338,7 @@ def main(argv=None, experiment: str = "uof") -> int:
     started = time.monotonic()   # --time-limit counts from here
     args = build_parser(experiment).parse_args(argv)
     config = validate(args, experiment)
-    from mjxa2.core import io
+    from mjxa2.core import checkpoint, metrics, runfiles
     if args.out is None:
         if args.resume:
             fail("--resume needs --out RUN_DIR")
@@ -375,20 +375,20 @@ def main(argv=None, experiment: str = "uof") -> int:
     print("config:", {k: v for k, v in config.items() if k != "members"})
 
     if args.resume:
-        state = io.load_checkpoint(out, shapes)
+        state = checkpoint.load_checkpoint(out, shapes)
         cli.check_state_epoch(f"train.py {experiment}", out, state, start)
-        io.truncate_metrics(out, start)
+        metrics.truncate_metrics(out, start)
         print(f"resumed from epoch {start}")
     else:
         keys = jax.vmap(jax.random.PRNGKey)(np.array([m["seed"] for m in config["members"]]))
         state = init(keys, member_params(config, 0))
-    io.save_config(out, config)
+    runfiles.save_config(out, config)
     pre = config["pretrain_epochs"]
     t0 = time.time()
     bar = tqdm(range(start, config["epochs"]), initial=start, total=config["epochs"],
                desc="epochs", disable=args.quiet, dynamic_ncols=True)
     stop = cli.StopAtEpochEnd(say=tqdm.write, time_limit=args.time_limit, start=started,
-                              meta={"run": io.run_digest(config)})
+                              meta={"run": runfiles.run_digest(config)})
     with stop:
         for epoch in bar:
             if pre is not None and epoch >= pre:
@@ -397,7 +397,7 @@ def main(argv=None, experiment: str = "uof") -> int:
             m = jax.device_get(m)
             row = {"epoch": epoch + 1, "env_steps": int(np.mean(m["env_steps"])),
                    "wall_s": round(time.time() - t0, 2), **{k: v for k, v in m.items() if k != "env_steps"}}
-            io.append_metrics(out, row)
+            metrics.append_metrics(out, row)
             line = (f"epoch {epoch + 1:4d}  high-level success {np.mean(m['success']):.3f}  "
                     f"low-level (demo chain) {np.mean(m['low_success']):.3f}")
             if "success_all_goals" in m:
