@@ -44,7 +44,7 @@ def _timed(fn, *args):
 
 
 def measure(hooks: str, n_scenes: int, n_grasps: int, cfg: gam_data.RecordConfig) -> dict:
-    scene, manip, perceive, _, _, stability, _ = gam_data._programs(hooks, cfg)
+    scene, manip, perceive, _, _, stability, _ = gam_data.task_programs(hooks, cfg)
     key = jax.random.PRNGKey(0)
     _, c_gen, t_gen = _timed(scene.batch_generator(n_scenes), key)
     keys = jax.random.split(key, n_scenes)

@@ -255,7 +255,7 @@ from test_hook_manip import c_grasp  # noqa: E402  (the open gripper closed by M
 
 def test_stability_program_keeps_held_grasp_drops_miss():
     cfg = gam_data.RecordConfig(fast_compile=True)
-    scene, manip, _, _, _, stability, _ = gam_data._programs("2C", cfg)
+    scene, manip, _, _, _, stability, _ = gam_data.task_programs("2C", cfg)
     q0 = jnp.asarray(scene.mj_model.qpos0)
     a = CENTRE + [0.0, 0.0, 0.007]
     free = scene.set_hooks(q0, jnp.array([a, CENTRE + [0.12, 0.12, 0.007]]),

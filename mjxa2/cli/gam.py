@@ -278,7 +278,7 @@ def _task(out: Path, actions: str):
     arrays, dcfg, _ = gam_data.load(out / GRASPS)
     rc = gam_data.RecordConfig(**{k: tuple(v) if isinstance(v, list) else v
                                   for k, v in dcfg["record"].items()})
-    hook_cfg, _, _, _, manip_cfg = gam_data._configs(dcfg["task"], rc)
+    hook_cfg, _, _, _, manip_cfg = gam_data.task_configs(dcfg["task"], rc)
     scene = hooks.HookScene(hook_cfg)
     manip = hook_manip.HookManip(scene, dataclasses.replace(manip_cfg,
                                                             action_set=actions.upper()))

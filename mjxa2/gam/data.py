@@ -81,7 +81,9 @@ class RecordConfig:
     """XLA backend optimisation level 0 (less compile time, slower programs: tests, smoke runs)"""
 
 
-def _configs(task: str, cfg: RecordConfig):
+def task_configs(task: str, cfg: RecordConfig):
+    """The hook scene, camera, grasp, encoder and manipulation configs of hook task ``task``
+    under ``cfg``'s overrides (its zero fields keep the defaults)."""
     from envs_mjx.hooks import hook_manip, hook_scene as hooks
     from mjxa2.gam import grasping
 
@@ -161,7 +163,7 @@ class FromRestart:
         return HookManip.label_grasps(self, policy_fn, states, batch_size)
 
 
-def _programs(task: str, cfg: RecordConfig):
+def task_programs(task: str, cfg: RecordConfig):
     """The scene, manipulation task and the jitted pieces of :func:`record`."""
     import jax
     import jax.numpy as jnp
@@ -169,7 +171,7 @@ def _programs(task: str, cfg: RecordConfig):
     from envs_mjx.hooks import hook_manip, hook_scene as hooks
     from mjxa2.gam import grasping
 
-    hook_cfg, cam, gcfg, enc, manip_cfg = _configs(task, cfg)
+    hook_cfg, cam, gcfg, enc, manip_cfg = task_configs(task, cfg)
     scene = hooks.HookScene(hook_cfg)
     manip = hook_manip.HookManip(scene, manip_cfg)
     keep, exclude = grasping.hook_geoms(scene), grasping.gripper_bodies(scene)
@@ -219,11 +221,11 @@ def record(key, task: str, n_scenes: int, cfg: RecordConfig = RecordConfig(),
     counts ``scenes``, ``settled``, ``proposed`` (valid TAGs of settled scenes), ``held``,
     ``stable``, ``kept`` and the wall times. ``max_grasps`` > 0: stop after the chunk that brings
     the stable grasps to it and keep the first ``max_grasps`` (the thesis' 250000 per task).
-    ``programs``: ``(perceive, train, feats, stability)`` in place of :func:`_programs`' (tests)."""
+    ``programs``: ``(perceive, train, feats, stability)`` in place of :func:`task_programs`' (tests)."""
     import jax
 
     log = log or (lambda *_: None)
-    perceive, train, feats, stability = programs or _programs(task, cfg)[2:6]
+    perceive, train, feats, stability = programs or task_programs(task, cfg)[2:6]
     t0 = time.time()
     chunk = max(1, min(cfg.chunk, n_scenes))
     n_chunks = -(-n_scenes // chunk)

@@ -44,6 +44,7 @@ from typing import Any  # noqa: E402
 
 from flax import struct  # noqa: E402
 
+from envs_mjx.core import where_batch  # noqa: E402
 from mjxa2.core import replay  # noqa: E402
 from mjxa2.uof import framework as uof  # noqa: E402
 from mjxa2.core.replay import Transition  # noqa: E402
@@ -254,7 +255,7 @@ def make_train(task: uof.OptionTask, low, high, cfg: HACConfig):
 
         low_state, l_loss = uof.train_low(low, low_state, lb, k_low, cfg, env.compute_reward)
         h_new, h_loss = jax.lax.scan(high_step, high_state, jax.random.split(k_high, cfg.high_updates))
-        high_state = uof._where_tree(hb.n > 0, h_new, high_state)
+        high_state = where_batch(hb.n > 0, h_new, high_state)
         st = st.replace(low=low_state, high=high_state, low_buffer=lb, high_buffer=hb, key=key,
                         env_steps=st.env_steps + jnp.sum(length))
         return st, {"low_loss": jnp.mean(l_loss), "high_loss": jnp.mean(h_loss),
