@@ -303,7 +303,7 @@ def video(args) -> int:
     cfg = runfiles.load_config(run)
 
     import envs_mjx
-    mjx_tasks = [n for n in envs_mjx.names() if hasattr(envs_mjx.make(n), "mj_model")]
+    mjx_tasks = [n for n in envs_mjx.names("goal") if hasattr(envs_mjx.make(n), "mj_model")]
     if cfg.get("task") not in mjx_tasks:
         fail(f"--video needs a run of an MJX task ({', '.join(mjx_tasks) or 'none registered'}); "
              f"{run} is a {cfg.get('task')} run")

@@ -34,7 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = cli.Parser(prog="train.py", description=__doc__,
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("experiment", nargs="?", default="a2", help=f"one of {', '.join(EXPERIMENTS)}")
-    p.add_argument("--task", default=DEFAULT_TASK, help="task name (envs_mjx.names())")
+    p.add_argument("--task", default=DEFAULT_TASK, help="task name (envs_mjx.names('goal'))")
     p.add_argument("--agent", default="dqn", help="dqn | ddpg | sac")
     p.add_argument("--variant", default="adae",
                    help="vanilla | ad | adae (or sweep them in one program: --grid variant=vanilla,ad,adae)")
@@ -105,8 +105,8 @@ def validate(args) -> dict:
 
     if args.experiment not in EXPERIMENTS:
         fail(f"unknown experiment {args.experiment!r}; valid: {', '.join(EXPERIMENTS)}")
-    if args.task not in envs_mjx.names():
-        fail(f"unknown task {args.task!r}; valid tasks: {', '.join(envs_mjx.names())}")
+    if args.task not in envs_mjx.names("goal"):
+        fail(f"unknown task {args.task!r}; valid tasks: {', '.join(envs_mjx.names('goal'))}")
     if args.agent not in AGENTS:
         fail(f"unknown agent {args.agent!r}; valid agents: {', '.join(AGENTS)}")
     if args.variant not in a2.VARIANTS:
@@ -153,7 +153,7 @@ def validate(args) -> dict:
     from mjxa2.agents import DISCRETE
     if DISCRETE[args.agent] != envs_mjx.make(args.task).discrete:
         kind = "discrete" if DISCRETE[args.agent] else "continuous"
-        valid = [n for n in envs_mjx.names() if envs_mjx.make(n).discrete == DISCRETE[args.agent]]
+        valid = [n for n in envs_mjx.names("goal") if envs_mjx.make(n).discrete == DISCRETE[args.agent]]
         fail(f"agent {args.agent} needs a {kind}-action task; valid tasks for it: "
              f"{', '.join(valid) or 'none registered yet'}")
 

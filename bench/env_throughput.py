@@ -105,7 +105,7 @@ def main(argv=None) -> int:
         print(f"unknown --impl {a.impl!r}; valid: {', '.join(scene.IMPLS)}", file=sys.stderr)
         return 2
     tasks = a.tasks.split(",")
-    bad = [t for t in tasks if t not in envs_mjx.names()]
+    bad = [t for t in tasks if t not in envs_mjx.names("goal")]
     if bad:
         print(f"unknown task(s) {', '.join(bad)}; valid: {', '.join(MJX_TASKS)}", file=sys.stderr)
         return 2

@@ -9,6 +9,7 @@
 
 from envs_mjx.gridworld import grid_door_key  # noqa: F401  (register the tasks)
 from envs_mjx.gripper import blocks, chest, stacking  # noqa: F401
+from envs_mjx.hooks import tasks  # noqa: F401
 from envs_mjx.core import GoalEnv, State, default_config, make, names
 
 __all__ = ["GoalEnv", "State", "default_config", "make", "names"]

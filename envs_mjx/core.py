@@ -18,6 +18,16 @@ Besides ``reset(key)`` / ``step(state, action)`` every task provides pure, vmapp
   episode from the replay buffer and counts it (``mjxa2.a2.loop``).
 
 HER only needs the first two on stored data, so relabelling never touches the simulator.
+
+The registry holds every task under one name space, each entry of one *kind*:
+
+* ``"goal"`` — a :class:`GoalEnv` (GridDoorKey, the A2 gripper tasks, the UOF stacking suite);
+* ``"hooks"`` — a GAM hook task (thesis 6.3.3, 6.4.1): an :class:`envs_mjx.hooks.hook_manip.HookManip`
+  on its hook scene, which is not a GoalEnv — its episodes start from a recorded grasp and end
+  with a lift test, with no goal and no subgoals (``envs_mjx.hooks.tasks``).
+
+``make(name)`` builds any of them and ``names()`` lists them all; ``names(kind)`` lists one kind
+(the A2 / UOF command lines take ``names("goal")``).
 """
 
 from __future__ import annotations
@@ -30,7 +40,8 @@ import jax
 import jax.numpy as jnp
 from brax.envs.base import Env, State
 
-__all__ = ["GoalEnv", "State", "make", "names", "default_config", "register", "where_batch"]
+__all__ = ["GoalEnv", "State", "KINDS", "make", "names", "default_config", "register",
+           "where_batch"]
 
 
 class GoalEnv(Env, abc.ABC):
@@ -114,25 +125,36 @@ def where_batch(mask: jax.Array, new: Any, old: Any) -> Any:
 
 
 # --- registry ---------------------------------------------------------------------------------
+#: the kinds of registered task: GoalEnvs, and the GAM hook tasks (see the module docstring)
+KINDS = ("goal", "hooks")
+
+
 @dataclasses.dataclass(frozen=True)
 class _Entry:
-    env_cls: Callable[[Any], GoalEnv]
+    env_cls: Callable[[Any], Any]
     default_config: Callable[[], Any]
+    kind: str
 
 
 _REGISTRY: dict[str, _Entry] = {}
 
 
-def register(name: str, env_cls: Callable[[Any], GoalEnv], default_config: Callable[[], Any]):
-    """Register a task; ``default_config()`` must return a fresh frozen dataclass."""
+def register(name: str, env_cls: Callable[[Any], Any], default_config: Callable[[], Any],
+             kind: str = "goal"):
+    """Register a task; ``default_config()`` must return a fresh frozen dataclass and
+    ``env_cls(config)`` build the task: a :class:`GoalEnv` for kind ``"goal"``."""
+    if kind not in KINDS:
+        raise ValueError(f"unknown task kind {kind!r}; valid kinds: {', '.join(KINDS)}")
     if name in _REGISTRY:
         raise ValueError(f"task {name!r} is already registered")
-    _REGISTRY[name] = _Entry(env_cls, default_config)
+    _REGISTRY[name] = _Entry(env_cls, default_config, kind)
 
 
-def names() -> list[str]:
-    """All registered task names, sorted."""
-    return sorted(_REGISTRY)
+def names(kind: str | None = None) -> list[str]:
+    """The registered task names of ``kind`` (all kinds: ``None``), sorted."""
+    if kind is not None and kind not in KINDS:
+        raise ValueError(f"unknown task kind {kind!r}; valid kinds: {', '.join(KINDS)}")
+    return sorted(n for n, e in _REGISTRY.items() if kind is None or e.kind == kind)
 
 
 def _entry(name: str) -> _Entry:
@@ -146,8 +168,9 @@ def default_config(name: str) -> Any:
     return _entry(name).default_config()
 
 
-def make(name: str, **overrides: Any) -> GoalEnv:
-    """Build task ``name``; ``overrides`` replace fields of its default config.
+def make(name: str, **overrides: Any) -> Any:
+    """Build task ``name`` (a :class:`GoalEnv` where its kind is ``"goal"``); ``overrides``
+    replace fields of its default config.
 
     Raises ``ValueError`` naming the valid choices for an unknown task or field.
     """
