@@ -8,7 +8,7 @@ latency-bound (README, "Training-loop speed"). ``solve`` here is the same functi
 written as ``fori_loop(0, opt.iterations)`` whose body leaves the state unchanged once ``cond`` is
 false: per environment exactly what the while loop computes (vmapped, a while loop also runs the
 body for every env and keeps the finished ones by a select), with a trip count XLA knows. The
-line search inside is already a fixed-length scan in MJX. ``tests/test_physics.py`` checks the
+line search inside is already a fixed-length scan in MJX. ``tests/test_blocks.py`` checks the
 two give the same trajectories; whether it is faster is for the GPU to say (``bench/mjx_latency.py
 --solver-loop fixed``).
 

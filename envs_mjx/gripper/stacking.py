@@ -60,7 +60,7 @@ evaluates agents trained on tasks 1/2 there), so their T is the test length.
   pick_blue_r_on_bottom → pick_blue, would need G in two places at once). The episode's desired
   high-level goal (``info["high_goal"]``) is that of the end subtask of the drawn outcome;
   :meth:`high_goal_of_subtask` gives the others (the authors sample the final goal among all
-  subtasks; so does UOF training, ``mjxa2.uof.framework.UOFConfig.sample_goals``). Reward
+  subtasks; so does UOF training, ``mjxa2.uof.framework.UOFParams.sample_goals``). Reward
   :meth:`compute_high_reward`: 0 on element-wise equality, else −1.
 * **Termination**: none; the training loop cuts at ``episode_length``.
 * **MJX cost**: the scene's choices (plane table, capsule fingers, contype bits: fingers touch
