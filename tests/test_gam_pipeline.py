@@ -21,7 +21,7 @@ import pytest
 import train
 from envs_mjx.hooks import hook_scene as hooks
 from mjxa2.cli import gam as cli_gam
-from mjxa2.gam import data as gam_data, grasping
+from mjxa2.gam import camera, data as gam_data, grasp_sampler
 
 ROOT = str(__import__("pathlib").Path(__file__).resolve().parents[1])
 R = np.sqrt(0.5)
@@ -175,11 +175,11 @@ def fake_programs():
                  "mocap_quat": np.zeros((CHUNK, K, 1, 4), np.float32),
                  "ctrl": np.zeros((CHUNK, K, 2), np.float32),
                  "qacc_warmstart": np.zeros((CHUNK, K, 20), np.float32)}
-        g = grasping.Grasps(tip=np.stack([s, j, z], -1),
+        g = grasp_sampler.Grasps(tip=np.stack([s, j, z], -1),
                             rot=np.broadcast_to(np.eye(3), (CHUNK, K, 3, 3)),
                             quat=np.broadcast_to(UP, (CHUNK, K, 4)), width=z + 0.01, score=z + 1.0,
                             valid=valid, contacts=np.zeros((CHUNK, K, 2, 3)))
-        cloud = grasping.Cloud(points=np.zeros((CHUNK, 8, 3)), normals=np.zeros((CHUNK, 8, 3)),
+        cloud = camera.Cloud(points=np.zeros((CHUNK, 8, 3)), normals=np.zeros((CHUNK, 8, 3)),
                                valid=np.ones((CHUNK, 8), bool), geom=np.zeros((CHUNK, 8), np.int32))
         return s[:, 0] != 1, cloud, g, state, (s % 2).astype(np.int32), held
 

@@ -12,15 +12,15 @@ from mujoco import mjx
 
 from envs_mjx.hooks import hook_scene as hooks
 from envs_mjx.gripper.scene import TABLE_Z
-from mjxa2.gam import grasping
+from mjxa2.gam import camera, grasp_sampler, pointnet
 
 R = np.sqrt(0.5)
 FLAT = np.array([R, -R, 0.0, 0.0])          # lying flat, arms along +y
 UPRIGHT = np.array([1.0, 0.0, 0.0, 0.0])    # arms up
 INVERTED = np.array([0.0, 1.0, 0.0, 0.0])   # arms down, resting on them
 CENTRE = np.array(hooks.CENTRE)
-CAM = grasping.CameraConfig(resolution=32, fov=24.0)
-GRASP = grasping.GraspConfig(n_points=1024, n_seeds=96)   # every valid point of these clouds
+CAM = camera.CameraConfig(resolution=32, fov=24.0)
+GRASP = grasp_sampler.GraspConfig(n_points=1024, n_seeds=96)   # every valid point of these clouds
 FAR = CENTRE + [0.6, 0.6, 0.0075]           # out of the cameras' view
 
 
@@ -50,15 +50,15 @@ def pipeline():
     """One compiled, vmapped program over the six scenes: cloud → 10 grasps → the best one
     executed (grasp, lift) on the hook its contacts lie on."""
     s = hooks.HookScene(hooks.HookConfig(task="2C"))
-    keep, exclude = grasping.hook_geoms(s), grasping.gripper_bodies(s)
+    keep, exclude = camera.hook_geoms(s), camera.gripper_bodies(s)
     body, hook_body = jnp.asarray(s.mj_model.geom_bodyid), jnp.asarray(s.hook_body)
     qs = scene_qpos(s, np.random.default_rng(0))
 
     def run(q, key):
         d = mjx.kinematics(s.sys, mjx.make_data(s.sys).replace(qpos=q))   # poses only
-        cloud = grasping.point_cloud(s.sys, d, keep, exclude, CAM)
-        cands = grasping.candidates(key, cloud.points, cloud.normals, cloud.valid, GRASP)
-        g = grasping.select(cands, 10, GRASP)         # = antipodal_grasps(key, …, cfg=GRASP)
+        cloud = camera.point_cloud(s.sys, d, keep, exclude, CAM)
+        cands = grasp_sampler.candidates(key, cloud.points, cloud.normals, cloud.valid, GRASP)
+        g = grasp_sampler.select(cands, 10, GRASP)         # = antipodal_grasps(key, …, cfg=GRASP)
         near = jnp.argmin(jnp.where(cloud.valid, jnp.linalg.norm(
             cloud.points - g.contacts[0, 0], axis=-1), jnp.inf))
         hook = jnp.argmax(body[cloud.geom[near]] == hook_body)   # the label, not the generator's
@@ -149,19 +149,19 @@ def test_mat_to_quat_matches_mujoco():
     mats = np.zeros((50, 9))
     for q, m in zip(qs, mats):
         mujoco.mju_quat2Mat(m, q)
-    out = jax.jit(jax.vmap(grasping.mat_to_quat))(jnp.asarray(mats.reshape(-1, 3, 3), jnp.float32))
+    out = jax.jit(jax.vmap(grasp_sampler.mat_to_quat))(jnp.asarray(mats.reshape(-1, 3, 3), jnp.float32))
     np.testing.assert_allclose(np.asarray(out), qs * np.sign(qs[:, :1]), atol=1e-5)
 
 
 def test_encoder_features_and_pretext_loss(pipeline):
     cloud, g, cands = pipeline[3], pipeline[4], pipeline[-1]
-    cfg = grasping.EncoderConfig(steps=40, batch=16, n_crop=32, grasp_cfg=GRASP)
-    params, losses = jax.jit(lambda k, c, g: grasping.train_encoder(k, c, g, cfg))(
+    cfg = pointnet.EncoderConfig(steps=40, batch=16, n_crop=32, grasp_cfg=GRASP)
+    params, losses = jax.jit(lambda k, c, g: pointnet.train_encoder(k, c, g, cfg))(
         jax.random.PRNGKey(0), cloud, cands)
     losses = np.asarray(losses)
     assert losses.shape == (40, 4) and np.all(np.isfinite(losses))
     assert losses[-10:, 0].mean() < 0.8 * losses[:10, 0].mean(), losses[:, 0]
-    feats = jax.jit(lambda g: grasping.features(params, cloud.points[0], cloud.valid[0], g, cfg))
+    feats = jax.jit(lambda g: pointnet.features(params, cloud.points[0], cloud.valid[0], g, cfg))
     f = feats(jax.tree_util.tree_map(lambda x: x[0], g))
     assert f.shape == (10, 256) and bool(jnp.all(jnp.isfinite(f)))
     assert bool(jnp.any(f != 0)) and float(jnp.std(f[:, :8], axis=0).max()) > 0   # grasps differ

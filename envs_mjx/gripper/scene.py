@@ -120,7 +120,7 @@ class SceneConfig:
     lets a block grasped 1.25 cm off its centre turn ≈ 11° and one at 1.5 cm, where the capsule
     meets its edge, flip out: ``tests/test_blocks.py``; two cost ≈ 17 % more CPU physics,
     ``bench/finger_pads_cost.py``). GAM's contact
-    reads (``hook_manip.finger_geoms``) and grasp checks (``mjxa2/gam/grasping.py``) assume one."""
+    reads (``hook_manip.finger_geoms``) and grasp checks (``mjxa2/gam/grasp_sampler.py``) assume one."""
     solver_loop: str = "while"
     """``while``: MJX's solver loop (data-dependent, its predicate read on the host each iteration
     on a GPU); ``fixed``: the same iterations as a loop of known trip count, the same result

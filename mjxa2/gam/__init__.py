@@ -1,6 +1,8 @@
 """GAM (thesis ch. 6): grasps and their manipulation consequences (Algorithm 3).
 
-* ``grasping`` — camera point cloud, antipodal grasp sampler, PointNet feature (6.3.1);
+* ``camera`` — the simulated depth cameras' partial point cloud (6.3.1);
+* ``grasp_sampler`` — task-agnostic antipodal grasps from the cloud, in place of GraspNet (6.3.1);
+* ``pointnet`` — the grasp's 256-d scene feature, a self-supervised PointNet (6.3.1–6.3.2);
 * ``data`` — the recorded grasp data set (6.4.1);
 * ``policy`` — training the manipulation DQN on recorded grasps (6.3.3);
 * ``gap`` — general action-consequence prediction and the MAGF filters (6.3.2);

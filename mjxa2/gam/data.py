@@ -4,16 +4,16 @@
 
 1. ``n_scenes`` dropped hook piles (:meth:`envs_mjx.hooks.hook_scene.HookScene.generate`, vmapped over
    ``chunk`` scenes per program); the scenes still moving after the settle time are dropped;
-2. each scene's point cloud (:func:`mjxa2.gam.grasping.point_cloud`) and its ``grasps_per_scene``
-   = 10 best antipodal grasps (:func:`mjxa2.gam.grasping.antipodal_grasps`);
+2. each scene's point cloud (:func:`mjxa2.gam.camera.point_cloud`) and its ``grasps_per_scene``
+   = 10 best antipodal grasps (:func:`mjxa2.gam.grasp_sampler.antipodal_grasps`);
 3. each valid grasp executed (:meth:`HookScene.grasp`); it is *held* when both fingers touch one
    hook (:meth:`envs_mjx.hooks.hook_manip.HookManip.held`), and that hook is the grasped one (read from
    the simulation, not from the generator, which knows nothing of hooks);
 4. the held grasps' restart states gathered on the host and run through the stability test
    (:meth:`HookManip.stable`: each of the 12 CM actions once from the grasp state), in fixed-size
    padded batches of ``stab_chunk`` (one compiled program); the stable ones are kept;
-5. the 256-d feature of every kept grasp (:func:`mjxa2.gam.grasping.features`) from a PointNet
-   trained self-supervised (:func:`mjxa2.gam.grasping.train_encoder`, ``encoder_steps``) on the
+5. the 256-d feature of every kept grasp (:func:`mjxa2.gam.pointnet.features`) from a PointNet
+   trained self-supervised (:func:`mjxa2.gam.pointnet.train_encoder`, ``encoder_steps``) on the
    clouds of the first chunk (its first ``encoder_scenes``, settled or not: one compiled shape):
    clouds of the data set itself, but not all of them (16384 points per scene are not kept
    across chunks).
@@ -85,19 +85,19 @@ def task_configs(task: str, cfg: RecordConfig):
     """The hook scene, camera, grasp, encoder and manipulation configs of hook task ``task``
     under ``cfg``'s overrides (its zero fields keep the defaults)."""
     from envs_mjx.hooks import hook_manip, hook_scene as hooks
-    from mjxa2.gam import grasping
+    from mjxa2.gam import camera, grasp_sampler, pointnet
 
     or_ = lambda v, d: v if v else d
     hc = hooks.HookConfig()
     hook = dataclasses.replace(hc, task=task, settle_steps=or_(cfg.settle_steps, hc.settle_steps),
                                close_steps=or_(cfg.close_steps, hc.close_steps))
-    cc = grasping.CameraConfig()
+    cc = camera.CameraConfig()
     cam = dataclasses.replace(cc, resolution=or_(cfg.resolution, cc.resolution))
-    gc = grasping.GraspConfig()
+    gc = grasp_sampler.GraspConfig()
     grasp = dataclasses.replace(gc, n_points=or_(cfg.n_points, gc.n_points),
                                 n_seeds=or_(cfg.n_seeds, gc.n_seeds),
                                 n_angles=or_(cfg.n_angles, gc.n_angles))
-    enc = grasping.EncoderConfig(hidden=tuple(cfg.encoder_hidden), steps=cfg.encoder_steps,
+    enc = pointnet.EncoderConfig(hidden=tuple(cfg.encoder_hidden), steps=cfg.encoder_steps,
                                  batch=cfg.encoder_batch, grasp_cfg=grasp)
     mc = hook_manip.ManipConfig()
     manip = dataclasses.replace(mc, move_steps=or_(cfg.move_steps, mc.move_steps),
@@ -169,12 +169,12 @@ def task_programs(task: str, cfg: RecordConfig):
     import jax.numpy as jnp
 
     from envs_mjx.hooks import hook_manip, hook_scene as hooks
-    from mjxa2.gam import grasping
+    from mjxa2.gam import camera, grasp_sampler, pointnet
 
     hook_cfg, cam, gcfg, enc, manip_cfg = task_configs(task, cfg)
     scene = hooks.HookScene(hook_cfg)
     manip = hook_manip.HookManip(scene, manip_cfg)
-    keep, exclude = grasping.hook_geoms(scene), grasping.gripper_bodies(scene)
+    keep, exclude = camera.hook_geoms(scene), camera.gripper_bodies(scene)
     jit = (lambda f: jax.jit(f, compiler_options={"xla_backend_optimization_level": 0})) \
         if cfg.fast_compile else jax.jit
     n_hooks, k = scene.n_hooks, cfg.grasps_per_scene
@@ -182,8 +182,8 @@ def task_programs(task: str, cfg: RecordConfig):
     def one_scene(key):
         k_gen, k_grasp = jax.random.split(key)
         d = scene.generate(k_gen)
-        cloud = grasping.point_cloud(scene.sys, d, keep, exclude, cam)
-        g = grasping.antipodal_grasps(k_grasp, cloud.points, cloud.normals, cloud.valid, k, gcfg)
+        cloud = camera.point_cloud(scene.sys, d, keep, exclude, cam)
+        g = grasp_sampler.antipodal_grasps(k_grasp, cloud.points, cloud.normals, cloud.valid, k, gcfg)
 
         def execute(tip, quat):
             gd = scene.grasp(d, tip, quat)
@@ -196,12 +196,12 @@ def task_programs(task: str, cfg: RecordConfig):
     perceive = jit(jax.vmap(one_scene))
 
     def train(key, clouds):
-        return grasping.train_encoder(key, clouds, cfg=enc)
+        return pointnet.train_encoder(key, clouds, cfg=enc)
 
     train = jit(train)
 
     def feats(params, clouds, grasps):
-        return jax.vmap(lambda c, g: grasping.features(params, c.points, c.valid, g, enc))(
+        return jax.vmap(lambda c, g: pointnet.features(params, c.points, c.valid, g, enc))(
             clouds, grasps)
 
     feats = jit(feats)

@@ -1,15 +1,10 @@
-"""Task-agnostic 6-DoF grasps from a partial point cloud and their feature (thesis 6.3.1).
+"""Task-agnostic 6-DoF grasps from a partial point cloud (thesis 6.3.1).
 
 The thesis takes its task-agnostic grasps (TAGs) and a 256-d scene feature per grasp from a
-pre-trained GraspNet (Fang et al., 2020a; Fig. 6.3) whose weights are not available here. This
-module replaces it with a geometric generator and a small self-supervised PointNet:
+pre-trained GraspNet (Fang et al., 2020a; Fig. 6.3) whose weights are not available here. Three
+modules replace it with a geometric generator and a small self-supervised PointNet:
 
-* :func:`point_cloud`: simulated depth cameras looking down at the workspace centre, a grid of
-  ``mjx.ray`` rays per view; only hits on the target geoms (the hooks) are kept — the table
-  occludes but is dropped, the gripper is ignored (as if the arm were out of view). Normals are
-  **analytic**: every hook part is a box, so the normal of a hit is the box face whose
-  size-normalised local coordinate is largest (exact, noise-free; a real sensor would estimate
-  them from neighbours).
+* :func:`mjxa2.gam.camera.point_cloud`: the partial point cloud, analytic normals;
 * :func:`antipodal_grasps`: ``n_seeds`` seeds drawn among ``n_points`` cloud points, the seed
   normal as the closing axis, ``n_angles`` approach directions about it and ``depths`` finger
   depths (3072 candidates by default). For each candidate the fingers' swept slab (pad half-width
@@ -31,20 +26,11 @@ module replaces it with a geometric generator and a small self-supervised PointN
   ends and slips), an approach from below the horizontal. The ``k`` best are kept after a greedy
   grasp-NMS (``nms_dist`` / ``nms_angle``, the gripper's 180° symmetry counted). The generator sees
   points and normals only: nothing of the task, the hooks or their number.
-* :class:`PointNetEncoder` / :func:`features`: the cloud within ``radius`` of the grasp, in the
-  grasp frame, through a shared MLP (64-128-256) and a max-pool: the 256-d feature of GAP's input
-  (thesis 6.3.2). **Training** (:func:`train_encoder`) is self-supervised, no downstream labels:
-  from the feature of a crop seen through a random half of its points, small heads predict (i)
-  the occupancy of a 4×4×4 grid over the full crop (masked-point completion, a stand-in for
-  GraspNet's point auto-encoder) and (ii) the geometric grasp quality of the candidate (valid:
-  BCE; score: smooth-L1 on valid ones), candidates drawn half from the valid, half uniformly.
+* :class:`mjxa2.gam.pointnet.PointNetEncoder` / :func:`mjxa2.gam.pointnet.features`: the
+  grasp's 256-d scene feature.
 
 Deviations from GraspNet (thesis 6.3.1) and what they mean:
 
-* Several oblique views are fused (default 4, elevation 55°, azimuths 45°, 135°, 225°, 315°):
-  a single depth image of 0.014 m thick parts hides the face opposite every visible side face, so
-  an analytic antipodal test would hardly ever see both contacts. GraspNet infers the hidden side
-  from learned shape priors; here the cloud is still partial (bottoms and occluded faces unseen).
 * No learning in the generator: its grasps are exactly as good as the geometric model (rigid
   boxes, capsule fingers, friction cone); GraspNet's were ∼10 % successful without fine-tuning
   (thesis 6.3.1), these are far more often stable, so GAM's stability filter (6.4.1) drops fewer.
@@ -54,25 +40,20 @@ Deviations from GraspNet (thesis 6.3.1) and what they mean:
   top-10 slots filled) the best grasp held its hook in 22 and lifted it alone in 19 (the others
   brought the second hook along: the failures GAM's affordance filter is for); of all 207 valid
   top-10 grasps 86 % held, 71 % alone.
-* The feature is local (a crop around each grasp) and learned from geometry only, where
-  GraspNet's is its backbone's seed feature, trained on real grasp labels of 88 objects.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Sequence
 
-import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 from flax import struct
-from mujoco import mjx
 
-from envs_mjx.hooks.hook_scene import CENTRE
 from envs_mjx.gripper.scene import FINGER_MAX, FINGER_RADIUS, TABLE_Z
+from mjxa2.gam.camera import Cloud, subsample
+
 
 # gripper geometry in the gripper frame (envs_mjx.gripper.scene): fingers close along y; capsules of
 # radius FINGER_RADIUS over z ∈ [−0.013, 0.033] (segment −0.005…0.025); palm z 0.035…0.055
@@ -80,23 +61,6 @@ FINGER_Z = (-0.013, 0.033)
 FINGER_SEG = (-0.005, 0.025)
 PALM_HALF = (0.012, 0.05)
 PALM_Z = (0.035, 0.055)
-
-
-@dataclasses.dataclass(frozen=True)
-class CameraConfig:
-    """The simulated depth cameras (see the module docstring)."""
-
-    resolution: int = 64
-    """rays per side of each view's square grid"""
-    fov: float = 30.0
-    """full field of view of each view (degrees); 0.24 m across at the target"""
-    distance: float = 0.45
-    """camera to target (m)"""
-    views: tuple[tuple[float, float], ...] = ((45.0, 55.0), (135.0, 55.0), (225.0, 55.0),
-                                              (315.0, 55.0))
-    """(azimuth, elevation) of each view (degrees); elevation 90 looks straight down"""
-    target: tuple[float, float, float] = CENTRE
-    """the point every view looks at: the workspace centre on the table"""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -144,16 +108,6 @@ class GraspConfig:
 
 
 @struct.dataclass
-class Cloud:
-    """A point cloud; ``geom`` (the hit geom id, −1 for none) is for labels and tests only."""
-
-    points: jax.Array     # (N, 3)
-    normals: jax.Array    # (N, 3) outward unit normals
-    valid: jax.Array      # (N,) bool
-    geom: jax.Array       # (N,) int32
-
-
-@struct.dataclass
 class Grasps:
     """Grasps in :meth:`envs_mjx.hooks.hook_scene.HookScene.grasp`'s convention: ``tip`` is the gripper origin
     (between the fingers), ``rot``'s columns the gripper axes in the world (y: closing, z: from
@@ -168,75 +122,6 @@ class Grasps:
     contacts: jax.Array   # (..., 2, 3) the contacts on the +y and −y finger
 
 
-# --- point cloud ---------------------------------------------------------------------------------
-def camera_rays(cam: CameraConfig = CameraConfig()) -> tuple[np.ndarray, np.ndarray]:
-    """Origins and unit directions (V·R², 3) of every view's pinhole ray grid."""
-    origins, dirs = [], []
-    r = cam.resolution
-    t = np.tan(np.radians(cam.fov) / 2) * ((np.arange(r) + 0.5) / r * 2 - 1)
-    target = np.asarray(cam.target)
-    for az, el in cam.views:
-        a, e = np.radians(az), np.radians(el)
-        fwd = -np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
-        side = np.cross(fwd, [0.0, 0.0, 1.0]) if el < 89.9 else np.array([0.0, 1.0, 0.0])
-        side /= np.linalg.norm(side)
-        up = np.cross(side, fwd)
-        d = fwd + t[:, None, None] * up + t[None, :, None] * side
-        dirs.append((d / np.linalg.norm(d, axis=-1, keepdims=True)).reshape(-1, 3))
-        origins.append(np.broadcast_to(target - cam.distance * fwd, (r * r, 3)))
-    return np.concatenate(origins), np.concatenate(dirs)
-
-
-def box_normal(data: mjx.Data, size: jax.Array, geom: jax.Array, point: jax.Array) -> jax.Array:
-    """Outward normal of box ``geom`` at a surface ``point``: the face whose size-normalised local
-    coordinate is largest."""
-    local = data.geom_xmat[geom].T @ (point - data.geom_xpos[geom])
-    u = local / size[geom]
-    k = jnp.argmax(jnp.abs(u))
-    return data.geom_xmat[geom] @ (jax.nn.one_hot(k, 3) * jnp.sign(u[k]))
-
-
-def point_cloud(sys: mjx.Model, data: mjx.Data, keep_geoms: Sequence[int],
-                exclude_bodies: Sequence[int] = (), cam: CameraConfig = CameraConfig()) -> Cloud:
-    """The fused depth images of ``cam`` as a cloud of V·R² points: hits on ``keep_geoms`` (box
-    geoms, e.g. :func:`hook_geoms`) are valid; other geoms occlude; ``exclude_bodies`` (e.g. the
-    gripper's) are transparent."""
-    origins, dirs = camera_rays(cam)
-    exclude = [int(b) for b in exclude_bodies] or -1
-    if sys.mat_rgba.shape[0] == 0:      # mjx.ray indexes mat_rgba even when no geom has one
-        sys = sys.replace(mat_rgba=jnp.ones((1, 4)))
-    dist, geom = jax.vmap(lambda p, v: mjx.ray(sys, data, p, v, bodyexclude=exclude))(
-        jnp.asarray(origins), jnp.asarray(dirs))
-    keep = jnp.zeros(sys.ngeom, bool).at[jnp.asarray(keep_geoms)].set(True)
-    valid = (dist >= 0) & keep[jnp.maximum(geom, 0)] & (geom >= 0)
-    points = jnp.asarray(origins) + jnp.maximum(dist, 0.0)[:, None] * jnp.asarray(dirs)
-    g = jnp.maximum(geom, 0)
-    size = jnp.asarray(sys.geom_size)
-    normals = jax.vmap(lambda gi, p: box_normal(data, size, gi, p))(g, points)
-    zero = jnp.zeros_like(points)
-    return Cloud(points=jnp.where(valid[:, None], points, zero),
-                 normals=jnp.where(valid[:, None], normals, zero),
-                 valid=valid, geom=jnp.where(valid, geom, -1).astype(jnp.int32))
-
-
-def hook_geoms(scene) -> np.ndarray:
-    """Geom ids of every hook part of an :class:`envs_mjx.hooks.hook_scene.HookScene`."""
-    return np.flatnonzero(np.isin(scene.mj_model.geom_bodyid, scene.hook_body))
-
-
-def gripper_bodies(scene) -> np.ndarray:
-    """Body ids of the gripper (palm and fingers), transparent to the cameras."""
-    m = scene.mj_model
-    return np.array([m.body(n).id for n in ("gripper", "finger_l", "finger_r")])
-
-
-def subsample(key: jax.Array, cloud: Cloud, n: int) -> Cloud:
-    """``n`` points of ``cloud``, valid ones first in random order (no repeats)."""
-    order = jnp.argsort(jnp.where(cloud.valid, jax.random.uniform(key, cloud.valid.shape), 2.0))
-    return jax.tree_util.tree_map(lambda x: x[order[:n]], cloud)
-
-
-# --- rotations -----------------------------------------------------------------------------------
 def mat_to_quat(r: jax.Array) -> jax.Array:
     """Unit quaternion (w, x, y, z), w ≥ 0, of a rotation matrix (Shepperd's method)."""
     t = jnp.trace(r)
@@ -263,7 +148,6 @@ def grasp_frames(normal: jax.Array, n_angles: int) -> jax.Array:
     return jnp.stack([jnp.cross(y, z), y, z], axis=-1)
 
 
-# --- antipodal grasps ----------------------------------------------------------------------------
 def edge_points(points: jax.Array, normals: jax.Array, valid: jax.Array,
                 radius: float) -> jax.Array:
     """(N,) points with a valid neighbour within ``radius`` whose normal differs by > 45°
@@ -405,139 +289,3 @@ def antipodal_grasps(key: jax.Array, points: jax.Array, normals: jax.Array, vali
                      k: int = 10, cfg: GraspConfig = GraspConfig()) -> Grasps:
     """The ``k`` best antipodal grasps of a partial cloud (the TAGs of thesis 6.3.1)."""
     return select(candidates(key, points, normals, valid, cfg), k, cfg)
-
-
-# --- the per-grasp point-cloud feature -----------------------------------------------------------
-@dataclasses.dataclass(frozen=True)
-class EncoderConfig:
-    """The PointNet feature and its self-supervised training (see the module docstring)."""
-
-    radius: float = 0.06
-    """crop radius around the grasp tip (m)"""
-    n_crop: int = 128
-    """points per crop (the nearest within the radius)"""
-    hidden: tuple[int, ...] = (64, 128)
-    """shared MLP before the 256-d output layer"""
-    feature: int = 256
-    """feature size (thesis 6.3.2: 256)"""
-    grid: int = 4
-    """occupancy grid per side over the crop cube"""
-    keep: float = 0.5
-    """fraction of the crop's points the encoder sees in training"""
-    lr: float = 1e-3
-    """Adam learning rate"""
-    batch: int = 64
-    """grasps per step"""
-    steps: int = 200
-    """training steps"""
-    grasp_cfg: GraspConfig = GraspConfig()
-    """candidate generation for the quality targets"""
-
-
-class PointNetEncoder(nn.Module):
-    """Shared ReLU MLP per point → masked max-pool → feature (Qi et al., 2017's PointNet)."""
-
-    hidden: Sequence[int] = (64, 128)
-    feature: int = 256
-
-    @nn.compact
-    def __call__(self, x: jax.Array, mask: jax.Array) -> jax.Array:
-        for h in self.hidden:
-            x = nn.relu(nn.Dense(h)(x))
-        x = nn.Dense(self.feature)(x)
-        x = jnp.max(jnp.where(mask[..., None], x, -jnp.inf), axis=-2)
-        return jnp.where(jnp.isfinite(x), x, 0.0)
-
-
-class PretextModel(nn.Module):
-    """The encoder and its pretext heads: occupancy logits (grid³), quality (validity, score)."""
-
-    cfg: EncoderConfig
-
-    def setup(self):
-        self.encoder = PointNetEncoder(self.cfg.hidden, self.cfg.feature)
-        self.occupancy = nn.Dense(self.cfg.grid ** 3)
-        self.quality = nn.Dense(2)
-
-    def __call__(self, x, mask):
-        f = self.encoder(x, mask)
-        h = nn.relu(f)
-        return f, self.occupancy(h), self.quality(h)
-
-
-def crop(points: jax.Array, valid: jax.Array, tip: jax.Array, rot: jax.Array,
-         cfg: EncoderConfig = EncoderConfig()) -> tuple[jax.Array, jax.Array]:
-    """The ``n_crop`` nearest valid points within ``radius`` of a grasp, in its frame / radius."""
-    dist = jnp.where(valid, jnp.linalg.norm(points - tip, axis=-1), jnp.inf)
-    neg, idx = jax.lax.top_k(-dist, cfg.n_crop)
-    return ((points[idx] - tip) @ rot) / cfg.radius, -neg < cfg.radius
-
-
-def occupancy(local: jax.Array, mask: jax.Array, grid: int) -> jax.Array:
-    """(grid³,) occupied cells of the crop cube [−1, 1]³."""
-    cell = jnp.clip(((local + 1) / 2 * grid).astype(jnp.int32), 0, grid - 1)
-    flat = (cell[:, 0] * grid + cell[:, 1]) * grid + cell[:, 2]
-    return jnp.zeros(grid ** 3).at[flat].max(mask.astype(jnp.float32))
-
-
-def init_encoder(key: jax.Array, cfg: EncoderConfig = EncoderConfig()):
-    """Parameters of :class:`PretextModel` (the encoder's are ``params["params"]["encoder"]``)."""
-    x = jnp.zeros((1, cfg.n_crop, 3))
-    return PretextModel(cfg).init(key, x, jnp.ones((1, cfg.n_crop), bool))
-
-
-def features(params, points: jax.Array, valid: jax.Array, grasps: Grasps,
-             cfg: EncoderConfig = EncoderConfig()) -> jax.Array:
-    """(…, 256) features of ``grasps`` (any batch shape) in one cloud (points (N, 3))."""
-    local, mask = jax.vmap(lambda t, r: crop(points, valid, t, r, cfg))(
-        grasps.tip.reshape(-1, 3), grasps.rot.reshape(-1, 3, 3))
-    f = PretextModel(cfg).apply(params, local, mask)[0]
-    return f.reshape(grasps.tip.shape[:-1] + (cfg.feature,))
-
-
-def pretext_loss(params, local, mask, seen, valid, score, cfg: EncoderConfig = EncoderConfig()):
-    """Occupancy BCE of the full crop from the ``seen`` points + quality BCE / smooth-L1."""
-    occ = jax.vmap(lambda l, m: occupancy(l, m, cfg.grid))(local, mask)
-    _, occ_logit, q = PretextModel(cfg).apply(params, local, mask & seen)
-    l_occ = optax.sigmoid_binary_cross_entropy(occ_logit, occ).mean()
-    l_valid = optax.sigmoid_binary_cross_entropy(q[:, 0], valid.astype(jnp.float32)).mean()
-    l_score = jnp.sum(valid * optax.huber_loss(q[:, 1], score, delta=0.1))
-    l_score = l_score / jnp.maximum(valid.sum(), 1)
-    return l_occ + l_valid + l_score, (l_occ, l_valid, l_score)
-
-
-def train_encoder(key: jax.Array, clouds: Cloud, cands: Grasps | None = None,
-                  cfg: EncoderConfig = EncoderConfig()):
-    """Self-supervised training on a batch of clouds (S, N) and their :func:`candidates` (S, C),
-    computed here when not given: ``→ (params, losses (steps, 4))``, columns total, occupancy,
-    validity, score. One jittable program (a ``lax.scan``)."""
-    k_init, k_cand, k_steps = jax.random.split(key, 3)
-    params = init_encoder(k_init, cfg)
-    s = clouds.points.shape[0]
-    cand = cands if cands is not None else jax.vmap(
-        lambda k, c: candidates(k, c.points, c.normals, c.valid, cfg.grasp_cfg))(
-        jax.random.split(k_cand, s), clouds)
-    c = cand.valid.shape[1]
-    flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), cand)
-    good = jnp.argsort(~flat.valid)                  # valid candidates first
-    n_good, n_all = jnp.maximum(flat.valid.sum(), 1), flat.valid.size
-    opt = optax.adam(cfg.lr)
-
-    def step(carry, k):
-        params, opt_state = carry
-        k_good, k_any, k_seen = jax.random.split(k, 3)
-        half = cfg.batch // 2
-        idx = jnp.concatenate([good[jax.random.randint(k_good, (half,), 0, n_good)],
-                               jax.random.randint(k_any, (cfg.batch - half,), 0, n_all)])
-        scene = idx // c
-        local, mask = jax.vmap(lambda si, t, r: crop(clouds.points[si], clouds.valid[si], t, r,
-                                                     cfg))(scene, flat.tip[idx], flat.rot[idx])
-        seen = jax.random.uniform(k_seen, mask.shape) < cfg.keep
-        (loss, parts), grads = jax.value_and_grad(pretext_loss, has_aux=True)(
-            params, local, mask, seen, flat.valid[idx], flat.score[idx], cfg)
-        updates, opt_state = opt.update(grads, opt_state, params)
-        return (optax.apply_updates(params, updates), opt_state), jnp.stack([loss, *parts])
-
-    (params, _), losses = jax.lax.scan(step, (params, opt.init(params)),
-                                       jax.random.split(k_steps, cfg.steps))
-    return params, losses
