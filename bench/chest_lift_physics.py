@@ -127,7 +127,7 @@ def lift(env, n, key, steps=8):
 def off_centre_grasp(env, n, key, close=3, steps=4):
     """Per (grip, dx, dz): episodes (of ``n``) whose block, grasped with the tip at its centre
     + (dx, 0, dz), is ≥ 0.03 m up and where it was grasped after ``steps`` steps straight up."""
-    ga = env._gripper_qpos
+    ga = env.gripper_qpos
     block = lambda s: jax.vmap(lambda st: env.object_pos(st.pipeline_state, "block"))(s)
     tip = lambda s: jax.vmap(lambda st: env.tip_pos(st.pipeline_state))(s)
 

@@ -62,7 +62,7 @@ def measure(env, n: int, steps: int) -> dict:
                             s, acts)
         return r.sum(), jnp.sum(jax.vmap(env.physics_overflow)(s))
 
-    lo, hi, gq = jnp.array(scene.WORKSPACE_LO), jnp.array(scene.WORKSPACE_HI), env._gripper_qpos
+    lo, hi, gq = jnp.array(scene.WORKSPACE_LO), jnp.array(scene.WORKSPACE_HI), env.gripper_qpos
 
     @jax.jit
     def run_raw(d, acts):

@@ -148,7 +148,7 @@ def lift(env, n, key, block, settings, steps=4):
     the action ``move`` = (x, y, z) (x and y towards the workspace centre), is ≥ 0.03 m up and
     within 0.015 m of where it was grasped (relative to the tip), and the median finger slack
     (width − block width) where the lift starts. One compiled program for all settings."""
-    ga = env._gripper_qpos
+    ga = env.gripper_qpos
     pos = lambda s: jax.vmap(lambda st: env.block_pos(st.pipeline_state)[block])(s)
 
     @jax.jit

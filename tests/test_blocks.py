@@ -173,7 +173,7 @@ def grasp_probe(env):
     catches up with its target): the block's rise (m) and its largest rotation (degrees) along
     the lift, then the tip's drop (m) over 10 more zero-motion steps holding it."""
     qa = env.free_joint("block0")[0]
-    ga = env._gripper_qpos
+    ga = env.gripper_qpos
     tip = lambda s: s.pipeline_state.qpos[ga:ga + 3]
     steps = lambda s, a, n: jax.lax.fori_loop(0, n, lambda i, s: env.step(s, a), s)
 

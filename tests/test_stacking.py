@@ -44,7 +44,7 @@ def rollout(name):
                 twist = (s.info["t"] < YAW_STEPS) & (jnp.arange(n) % 2 == 0)
                 a = a.at[:, 3].set(jnp.where(twist, 0.5, 0.0))
             nxt = jax.vmap(env.step)(s, a)
-            quat = nxt.pipeline_state.qpos[:, env._gripper_qpos + 3:env._gripper_qpos + 7]
+            quat = nxt.pipeline_state.qpos[:, env.gripper_qpos + 3:env.gripper_qpos + 7]
             return nxt, dict(ag=nxt.obs["achieved_goal"], dg=nxt.obs["desired_goal"],
                              reward=nxt.reward, fault=jax.vmap(env.physics_fault)(nxt),
                              quat=quat)

@@ -128,7 +128,7 @@ class BlockStack(scene.GripperEnv):
         targets = jnp.zeros((self.n, 3)).at[order].set(step_targets)   # by block index
 
         qpos = self.initial_qpos()
-        ga = self._gripper_qpos
+        ga = self.gripper_qpos
         qpos = qpos.at[ga:ga + 3].set(jnp.array(scene.GRIPPER_START))
         for i in range(self.n):
             a = self.free_joint(f"block{i}")[0]

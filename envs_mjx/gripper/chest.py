@@ -268,7 +268,7 @@ class ChestEnv(scene.GripperEnv):
         cy = jax.random.uniform(k_chest, (), minval=-r, maxval=r)
         chest_pos = jnp.array(CHEST_BASE).at[1].set(cy)
         qpos = self.initial_qpos()
-        ga, ba = self._gripper_qpos, self._block_qpos
+        ga, ba = self.gripper_qpos, self._block_qpos
         qpos = qpos.at[ga:ga + 3].set(jnp.array(scene.GRIPPER_START))
         qpos = qpos.at[ba:ba + 3].set(jnp.append(sample_block_xy(k_block), scene.BLOCK_Z))
         qpos = qpos.at[ba + 3:ba + 7].set(jnp.array([1.0, 0.0, 0.0, 0.0]))

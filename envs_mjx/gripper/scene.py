@@ -361,7 +361,7 @@ class GripperEnv(GoalEnv):
         #: MuJoCo Warp's contact room for a whole call's batch, and constraint rows per world
         self.naconmax, self.njmax = contacts * max(1, scene.worlds), rows
         m = self.mj_model
-        self._gripper_qpos = m.jnt_qposadr[m.joint("gripper").id]
+        self.gripper_qpos = m.jnt_qposadr[m.joint("gripper").id]
         self._gripper_qvel = m.jnt_dofadr[m.joint("gripper").id]
         self._finger_qpos = np.array([m.jnt_qposadr[m.joint(f).id] for f in ("finger_l", "finger_r")])
         self._finger_qvel = np.array([m.jnt_dofadr[m.joint(f).id] for f in ("finger_l", "finger_r")])
@@ -403,7 +403,7 @@ class GripperEnv(GoalEnv):
         ``sys`` replaces ``self.sys`` (e.g. with per-episode geom sizes)."""
         sys = self.sys if sys is None else sys
         data = self.make_data()
-        tip = qpos[self._gripper_qpos:self._gripper_qpos + 3]
+        tip = qpos[self.gripper_qpos:self.gripper_qpos + 3]
         ctrl = jnp.full(self.mj_model.nu, self.scene.finger_max)
         data = data.replace(qpos=qpos, mocap_pos=data.mocap_pos.at[0].set(tip), ctrl=ctrl)
         with fixed_solver.patched(self.scene.solver_loop == "fixed"):
@@ -467,7 +467,7 @@ class GripperEnv(GoalEnv):
 
     # --- state readers -------------------------------------------------------------------------
     def tip_pos(self, data: mjx.Data) -> jax.Array:
-        return data.qpos[self._gripper_qpos:self._gripper_qpos + 3]
+        return data.qpos[self.gripper_qpos:self.gripper_qpos + 3]
 
     def finger_width(self, data: mjx.Data) -> jax.Array:
         return jnp.sum(data.qpos[self._finger_qpos])[None]

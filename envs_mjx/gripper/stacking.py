@@ -260,7 +260,7 @@ class Stacking(scene.GripperEnv):
     def observation(self, data) -> jax.Array:
         parts = [self.gripper_obs(data)] + [self.object_obs(data, n) for n in self._names]
         if self.config.rotation:
-            parts.append(data.qpos[self._gripper_qpos + 3:self._gripper_qpos + 7])
+            parts.append(data.qpos[self.gripper_qpos + 3:self.gripper_qpos + 7])
         if self.config.pyramid:
             parts.append(data.mocap_pos[1])
         return jnp.concatenate(parts)
@@ -351,7 +351,7 @@ class Stacking(scene.GripperEnv):
         xy = self._sample_xy(k_xy, plate_range + [(XY_RANGE, XY_RANGE)] * self.m)
         xy_plate, xy = xy[:len(plate_range)], xy[len(plate_range):]
         qpos = self.initial_qpos()
-        ga = self._gripper_qpos
+        ga = self.gripper_qpos
         qpos = qpos.at[ga:ga + 3].set(jnp.array(START))
         for i, n in enumerate(self._names):
             a = self.free_joint(n)[0]
