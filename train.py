@@ -16,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-from mjxa2 import cli
+from mjxa2.cli import common as cli
 
 EXPERIMENTS = ("a2", "uof", "hac", "gam")
 DEFAULT_TASK, DEFAULT_EPOCHS = "grid_door_key_15", 12
@@ -34,7 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = cli.Parser(prog="train.py", description=__doc__,
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("experiment", nargs="?", default="a2", help=f"one of {', '.join(EXPERIMENTS)}")
-    p.add_argument("--task", default=DEFAULT_TASK, help="task name (envs_mjx.names())")
+    p.add_argument("--task", default=DEFAULT_TASK, help="task name (envs_mjx.names('goal'))")
     p.add_argument("--agent", default="dqn", help="dqn | ddpg | sac")
     p.add_argument("--variant", default="adae",
                    help="vanilla | ad | adae (or sweep them in one program: --grid variant=vanilla,ad,adae)")
@@ -99,25 +99,26 @@ _LEGACY_RUN = {"presample": True, "buffer_count": "slots", "sampling": "rows", "
 def validate(args) -> dict:
     """Check everything that can be checked without compiling; return the run config."""
     import envs_mjx
-    from mjxa2 import a2, explore, replay, sweep
+    from mjxa2.a2 import demos as a2, sweep
+    from mjxa2.core import explore, replay
     from mjxa2.agents import AGENTS
 
     if args.experiment not in EXPERIMENTS:
         fail(f"unknown experiment {args.experiment!r}; valid: {', '.join(EXPERIMENTS)}")
-    if args.task not in envs_mjx.names():
-        fail(f"unknown task {args.task!r}; valid tasks: {', '.join(envs_mjx.names())}")
+    if args.task not in envs_mjx.names("goal"):
+        fail(f"unknown task {args.task!r}; valid tasks: {', '.join(envs_mjx.names('goal'))}")
     if args.agent not in AGENTS:
         fail(f"unknown agent {args.agent!r}; valid agents: {', '.join(AGENTS)}")
     if args.variant not in a2.VARIANTS:
         fail(f"unknown variant {args.variant!r}; valid variants: {', '.join(a2.VARIANTS)}")
     if args.success_average not in explore.AVERAGES:
         fail(f"unknown --success-average {args.success_average!r}; valid: {', '.join(explore.AVERAGES)}")
-    from mjxa2.loop import SUBGOAL_EVALS
+    from mjxa2.a2.loop import SUBGOAL_EVALS
     if args.subgoal_eval not in SUBGOAL_EVALS:
         fail(f"unknown --subgoal-eval {args.subgoal_eval!r}; valid: {', '.join(SUBGOAL_EVALS)}")
     if args.her not in replay.STRATEGIES:
         fail(f"unknown --her {args.her!r}; valid: {', '.join(replay.STRATEGIES)}")
-    from mjxa2.loop import BUFFER_COUNTS, TERMINALS
+    from mjxa2.a2.loop import BUFFER_COUNTS, TERMINALS
     for flag, value, valid in (("--buffer-count", args.buffer_count, BUFFER_COUNTS),
                                ("--sampling", args.sampling, replay.SAMPLINGS),
                                ("--terminal", args.terminal, TERMINALS)):
@@ -152,7 +153,7 @@ def validate(args) -> dict:
     from mjxa2.agents import DISCRETE
     if DISCRETE[args.agent] != envs_mjx.make(args.task).discrete:
         kind = "discrete" if DISCRETE[args.agent] else "continuous"
-        valid = [n for n in envs_mjx.names() if envs_mjx.make(n).discrete == DISCRETE[args.agent]]
+        valid = [n for n in envs_mjx.names("goal") if envs_mjx.make(n).discrete == DISCRETE[args.agent]]
         fail(f"agent {args.agent} needs a {kind}-action task; valid tasks for it: "
              f"{', '.join(valid) or 'none registered yet'}")
 
@@ -192,7 +193,7 @@ make_env = cli.make_env
 
 def resolve_out(args, config: dict) -> Path:
     """The run directory; refuses to overwrite a run or to resume nothing (exit 2)."""
-    from mjxa2 import io
+    from mjxa2.core import runfiles
 
     if args.out is None:
         if args.resume:
@@ -201,7 +202,7 @@ def resolve_out(args, config: dict) -> Path:
         return Path("runs") / f"{config['task']}-{config['agent']}-{config['variant']}-{stamp}"
     out = Path(args.out)
     cli.check_out("train.py", out)
-    has_run = (out / io.CONFIG).exists()
+    has_run = (out / runfiles.CONFIG).exists()
     if args.resume:
         cli.check_resumed_config("train.py", out, config, args.physics_impl,
                                  _RESUMABLE | {"env", "agent_config", "versions"},
@@ -223,10 +224,10 @@ def main(argv=None) -> int:
     started = time.monotonic()   # --time-limit counts from here
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] in (["uof"], ["hac"]):
-        from mjxa2 import cli_uof
+        from mjxa2.cli import uof as cli_uof
         return cli_uof.main(argv[1:], argv[0])
     if argv[:1] == ["gam"]:
-        from mjxa2 import cli_gam
+        from mjxa2.cli import gam as cli_gam
         return cli_gam.main(argv[1:])
     args = build_parser().parse_args(argv)
     config = validate(args)
@@ -238,7 +239,8 @@ def main(argv=None) -> int:
     from tqdm import tqdm
 
     import envs_mjx
-    from mjxa2 import io, loop, sweep
+    from mjxa2.core import checkpoint, metrics, runfiles
+    from mjxa2.a2 import loop, sweep
     from mjxa2.agents import make as make_agent
 
     env = make_env(config)
@@ -270,21 +272,21 @@ def main(argv=None) -> int:
           f"{config['epochs']} epochs → {out}")
     print("config:", {k: v for k, v in config.items() if k not in ("members",)})
     if args.resume:
-        state = io.load_checkpoint(out, template)
+        state = checkpoint.load_checkpoint(out, template)
         cli.check_state_epoch("train.py", out, state, start_epoch)
-        io.truncate_metrics(out, start_epoch)
+        metrics.truncate_metrics(out, start_epoch)
         print(f"resumed from epoch {start_epoch}")
     else:
         state = init(*sweep.member_inputs(members))
         out.mkdir(parents=True, exist_ok=True)
-    io.save_config(out, config)
+    runfiles.save_config(out, config)
     state = sweep.shard(state, len(members))
 
     t0 = time.time()
     bar = tqdm(range(start_epoch, config["epochs"]), initial=start_epoch, total=config["epochs"],
                desc="epochs", disable=args.quiet, dynamic_ncols=True)
     stop = cli.StopAtEpochEnd(say=tqdm.write, time_limit=time_limit(args), start=started,
-                              meta={"run": io.run_digest(config)})
+                              meta={"run": runfiles.run_digest(config)})
     with stop:
         for epoch in bar:
             state, m = train_epoch(state)
@@ -293,7 +295,7 @@ def main(argv=None) -> int:
             row = {"epoch": epoch + 1, "env_steps": int(np.mean(m["env_steps"])),
                    "wall_s": round(time.time() - t0, 2), "success": succ,
                    **{k: v for k, v in m.items() if k not in ("success", "env_steps")}}
-            io.append_metrics(out, row)
+            metrics.append_metrics(out, row)
             line = (f"epoch {epoch + 1:3d}  success {succ.mean():.3f} ± {succ.std():.3f}  "
                     f"per member {[round(float(x), 2) for x in succ]}")
             if "cap" in m:
@@ -310,16 +312,16 @@ def main(argv=None) -> int:
             if overflows:
                 tqdm.write(f"WARNING: the physics ran out of contact room in {overflows} episodes "
                            f"of epoch {epoch + 1} (MuJoCo Warp dropped contacts; those episodes "
-                           f"were dropped as faults): envs_mjx.scene.physics_capacity "
+                           f"were dropped as faults): envs_mjx.gripper.scene.physics_capacity "
                            f"underestimates this scene")
             if stop.end_epoch(out, state, epoch + 1, config["epochs"], config["checkpoint_every"]):
                 break
     bar.close()
-    rows = io.load_metrics(out)
+    rows = metrics.load_metrics(out)
     if rows:
         final = np.asarray(rows[-1]["success"])
         print(f"final success {final.mean():.3f} ± {final.std():.3f} over {len(final)} member(s); "
-              f"metrics in {out / io.METRICS}")
+              f"metrics in {out / metrics.METRICS}")
     return 0
 
 

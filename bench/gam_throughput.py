@@ -30,8 +30,8 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from bench.common import card_name  # noqa: E402
-from mjxa2 import gam_data  # noqa: E402
-from mjxa2.cli_gam import HOOKS  # noqa: E402
+from mjxa2.gam import data as gam_data  # noqa: E402
+from mjxa2.cli.gam import HOOKS  # noqa: E402
 
 
 def _timed(fn, *args):
@@ -44,7 +44,7 @@ def _timed(fn, *args):
 
 
 def measure(hooks: str, n_scenes: int, n_grasps: int, cfg: gam_data.RecordConfig) -> dict:
-    scene, manip, perceive, _, _, stability, _ = gam_data._programs(hooks, cfg)
+    scene, manip, perceive, _, _, stability, _ = gam_data.task_programs(hooks, cfg)
     key = jax.random.PRNGKey(0)
     _, c_gen, t_gen = _timed(scene.batch_generator(n_scenes), key)
     keys = jax.random.split(key, n_scenes)

@@ -11,7 +11,7 @@ first, then timed (best of 3):
   mocap held where reset put it) — the physics alone, in JAX's scan;
 * ``env_step``: T vmapped ``env.step`` calls with random actions (the task's mocap targets,
   observation, goal and reward on top of the physics);
-* ``rollout``: the training rollout of :func:`mjxa2.loop.make_rollout` — the policy, its
+* ``rollout``: the training rollout of :func:`mjxa2.a2.loop.make_rollout` — the policy, its
   exploration, the subgoal bookkeeping, the physics-fault checks and the per-env masks of the
   whole state on top of ``env_step``;
 * ``epoch_1_cycles`` / ``epoch_2_cycles``: the loop's epoch program with 1 and 2 cycles; their
@@ -45,8 +45,10 @@ from mujoco import mjx  # noqa: E402
 
 import envs_mjx  # noqa: E402
 from bench.common import card_name, commit, with_impl  # noqa: E402
-from envs_mjx import scene  # noqa: E402
-from mjxa2 import a2, agents, cli, loop, sweep  # noqa: E402
+from envs_mjx.gripper import scene  # noqa: E402
+from mjxa2.a2 import demos as a2, loop, sweep  # noqa: E402
+from mjxa2 import agents  # noqa: E402
+from mjxa2.cli import common as cli  # noqa: E402
 
 TASKS = ("block_stack", "chest_push", "chest_pick_and_place")
 

@@ -8,7 +8,7 @@ printed and appended to OUT_DIR/results.jsonl:
 import dataclasses, json, sys, time
 import jax, numpy as np
 import envs_mjx
-from mjxa2 import loop, sweep
+from mjxa2.a2 import loop, sweep
 from mjxa2.agents import dqn
 
 env = envs_mjx.make("grid_door_key_15")

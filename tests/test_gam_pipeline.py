@@ -1,12 +1,12 @@
 """The GAM grasp data set and the ``train.py gam`` pipeline (CPU): bad input exits with code 2
-and one line before any compilation; :func:`mjxa2.gam_data.record`'s bookkeeping (settled
+and one line before any compilation; :func:`mjxa2.gam.data.record`'s bookkeeping (settled
 scenes, held grasps, the padded stability batches, counts) on stand-in programs, its file read
 back by numpy alone; the real stability program keeps a held grasp and drops a missed one from
 their restart states (thesis 6.4.1).
 
 A real tiny ``record`` (2 scenes) compiles five MJX programs, about 50 s cold on 2 cores, over
 this file's budget: its pieces are tested here, the whole by the smoke run in
-:mod:`mjxa2.cli_gam`'s docstring."""
+:mod:`mjxa2.cli.gam`'s docstring."""
 
 import json
 import subprocess
@@ -19,8 +19,9 @@ import numpy as np
 import pytest
 
 import train
-from envs_mjx import hooks
-from mjxa2 import cli_gam, gam_data, grasping
+from envs_mjx.hooks import hook_scene as hooks
+from mjxa2.cli import gam as cli_gam
+from mjxa2.gam import camera, data as gam_data, grasp_sampler
 
 ROOT = str(__import__("pathlib").Path(__file__).resolve().parents[1])
 R = np.sqrt(0.5)
@@ -174,11 +175,11 @@ def fake_programs():
                  "mocap_quat": np.zeros((CHUNK, K, 1, 4), np.float32),
                  "ctrl": np.zeros((CHUNK, K, 2), np.float32),
                  "qacc_warmstart": np.zeros((CHUNK, K, 20), np.float32)}
-        g = grasping.Grasps(tip=np.stack([s, j, z], -1),
+        g = grasp_sampler.Grasps(tip=np.stack([s, j, z], -1),
                             rot=np.broadcast_to(np.eye(3), (CHUNK, K, 3, 3)),
                             quat=np.broadcast_to(UP, (CHUNK, K, 4)), width=z + 0.01, score=z + 1.0,
                             valid=valid, contacts=np.zeros((CHUNK, K, 2, 3)))
-        cloud = grasping.Cloud(points=np.zeros((CHUNK, 8, 3)), normals=np.zeros((CHUNK, 8, 3)),
+        cloud = camera.Cloud(points=np.zeros((CHUNK, 8, 3)), normals=np.zeros((CHUNK, 8, 3)),
                                valid=np.ones((CHUNK, 8), bool), geom=np.zeros((CHUNK, 8), np.int32))
         return s[:, 0] != 1, cloud, g, state, (s % 2).astype(np.int32), held
 
@@ -223,7 +224,7 @@ def test_record_keeps_held_stable_grasps_of_settled_scenes(tmp_path):
     path = tmp_path / "grasps.npz"
     conf = gam_data.dataset_config("2C", N, cfg, 0)
     gam_data.save(path, arrays, conf, counts)
-    code = ("import sys, json; from mjxa2 import gam_data; "
+    code = ("import sys, json; from mjxa2.gam import data as gam_data; "
             f"a, c, n = gam_data.load({str(path)!r}); "
             "assert 'mujoco' not in sys.modules and 'jax' not in sys.modules; "
             "print(json.dumps({'shapes': {k: list(v.shape) for k, v in a.items()}, "
@@ -254,7 +255,7 @@ from test_hook_manip import c_grasp  # noqa: E402  (the open gripper closed by M
 
 def test_stability_program_keeps_held_grasp_drops_miss():
     cfg = gam_data.RecordConfig(fast_compile=True)
-    scene, manip, _, _, _, stability, _ = gam_data._programs("2C", cfg)
+    scene, manip, _, _, _, stability, _ = gam_data.task_programs("2C", cfg)
     q0 = jnp.asarray(scene.mj_model.qpos0)
     a = CENTRE + [0.0, 0.0, 0.007]
     free = scene.set_hooks(q0, jnp.array([a, CENTRE + [0.12, 0.12, 0.007]]),

@@ -36,8 +36,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from envs_mjx import scene  # noqa: E402
-from mjxa2 import cli  # noqa: E402
+from envs_mjx.gripper import scene  # noqa: E402
+from mjxa2.cli import common as cli  # noqa: E402
 
 GRIPS = (-1.0, -0.6)
 DZ = (0.0, 0.01, 0.015, 0.0175, 0.02, 0.025)   # lift: the tip above the block centre at the grasp
@@ -149,7 +149,7 @@ def lift(env, n, key, block, settings, steps=4):
     the action ``move`` = (x, y, z) (x and y towards the workspace centre), is ≥ 0.03 m up and
     within 0.015 m of where it was grasped (relative to the tip), and the median finger slack
     (width − block width) where the lift starts. One compiled program for all settings."""
-    ga = env._gripper_qpos
+    ga = env.gripper_qpos
     pos = lambda s: jax.vmap(lambda st: env.block_pos(st.pipeline_state)[block])(s)
 
     @jax.jit

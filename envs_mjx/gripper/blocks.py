@@ -1,5 +1,5 @@
 """BlockStack (thesis 4.3; original-code-notes.md): stack 2 blocks at a random spot, in a random
-order, with the MJX gripper of :mod:`envs_mjx.scene`.
+order, with the MJX gripper of :mod:`envs_mjx.gripper.scene`.
 
 Following the authors' ``KukaBlockStackEnv`` with the gripper-informed goal of their A2 runs:
 
@@ -24,7 +24,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from envs_mjx import scene
+from envs_mjx.gripper import scene
 from envs_mjx.core import State, register
 
 OBJ_LO, OBJ_HI = (-0.64, -0.15), (-0.40, 0.15)
@@ -128,7 +128,7 @@ class BlockStack(scene.GripperEnv):
         targets = jnp.zeros((self.n, 3)).at[order].set(step_targets)   # by block index
 
         qpos = self.initial_qpos()
-        ga = self._gripper_qpos
+        ga = self.gripper_qpos
         qpos = qpos.at[ga:ga + 3].set(jnp.array(scene.GRIPPER_START))
         for i in range(self.n):
             a = self.free_joint(f"block{i}")[0]

@@ -37,7 +37,7 @@ import sys
 import time
 from pathlib import Path
 
-from mjxa2 import cli
+from mjxa2.cli import common as cli
 
 #: task → epochs of the authors' code (original-code-notes.md)
 THESIS_EPOCHS = {"uof_task1": 301, "uof_task2": 801, "uof_task3": 1001, "uof_task4": 1501,
@@ -160,7 +160,8 @@ def _clip(flag: str, value):
 
 
 def validate(args, experiment: str = "uof") -> dict:
-    from mjxa2 import replay, uof
+    from mjxa2.core import replay
+    from mjxa2.uof import framework as uof
     task = task_name(args.task)
     if task is None:
         fail(f"unknown task {args.task!r}; valid: {VALID_TASKS}")
@@ -222,7 +223,7 @@ def validate(args, experiment: str = "uof") -> dict:
     if int(args.buffer) < rows * args.episodes * T:
         fail(f"--buffer must hold one cycle's transitions: >= {what} = "
              f"{rows * args.episodes * T}, got {args.buffer:g}")
-    from mjxa2 import sweep
+    from mjxa2.a2 import sweep
     base = {"demo": args.demo, "ae": 0.0 if args.no_ae else 1.0}
     if experiment == "uof":
         base.update(sample=0.0 if args.final_goal_only else 1.0,
@@ -258,7 +259,7 @@ def member_params(config: dict, phase: int):
     import jax
     import jax.numpy as jnp
 
-    from mjxa2 import uof
+    from mjxa2.uof import framework as uof
     # configs without per-member rules: the goal rule in "run" (absent: the end goal only);
     # their trivial-row rule is not recorded (read as no rows)
     legacy = config["run"].get("sample_goals", False)
@@ -271,8 +272,8 @@ def member_params(config: dict, phase: int):
 
 def build(config: dict, env):
     """The run's option task, low and high agents, loop config and ``vmapped`` constructor
-    (:func:`mjxa2.uof.vmapped` or :func:`mjxa2.hac.vmapped`) on ``env``, from its config."""
-    from mjxa2 import uof
+    (:func:`mjxa2.uof.framework.vmapped` or :func:`mjxa2.uof.hac.vmapped`) on ``env``, from its config."""
+    from mjxa2.uof import framework as uof
     from mjxa2.agents import ddpg, giol
 
     task = uof.option_task(env)
@@ -288,7 +289,7 @@ def build(config: dict, env):
     low = ddpg.make_ddpg(env.obs_size, env.goal_size, env.action_size,
                          ddpg.DDPGConfig(tau=0.1, value_clip=clip(config.get("low_clip", 25.0))))
     if config["experiment"] == "hac":
-        from mjxa2 import hac
+        from mjxa2.uof import hac
         H = config["horizon"]
         high = ddpg.make_ddpg(env.obs_size, env.goal_size, env.goal_size,
                               ddpg.DDPGConfig(tau=0.1, value_clip=(-float(-(-env.episode_length // H)), 0.0)))
@@ -322,8 +323,8 @@ def program(config: dict):
     """The run's env, option task and jitted ``init`` / ``train_epoch``, built once per process
     for each run (its config less the resumable keys): a ``--resume`` in the same process, as
     the tests' stop-and-resume, reuses the traced epoch instead of tracing it again."""
-    from mjxa2 import io
-    key = json.dumps(io.to_jsonable({k: v for k, v in config.items() if k not in _RESUMABLE}),
+    from mjxa2.core import runfiles
+    key = json.dumps(runfiles.to_jsonable({k: v for k, v in config.items() if k not in _RESUMABLE}),
                      sort_keys=True)
     if key not in _PROGRAMS:
         env = cli.make_env(config)
@@ -337,7 +338,7 @@ def main(argv=None, experiment: str = "uof") -> int:
     started = time.monotonic()   # --time-limit counts from here
     args = build_parser(experiment).parse_args(argv)
     config = validate(args, experiment)
-    from mjxa2 import io
+    from mjxa2.core import checkpoint, metrics, runfiles
     if args.out is None:
         if args.resume:
             fail("--resume needs --out RUN_DIR")
@@ -374,20 +375,20 @@ def main(argv=None, experiment: str = "uof") -> int:
     print("config:", {k: v for k, v in config.items() if k != "members"})
 
     if args.resume:
-        state = io.load_checkpoint(out, shapes)
+        state = checkpoint.load_checkpoint(out, shapes)
         cli.check_state_epoch(f"train.py {experiment}", out, state, start)
-        io.truncate_metrics(out, start)
+        metrics.truncate_metrics(out, start)
         print(f"resumed from epoch {start}")
     else:
         keys = jax.vmap(jax.random.PRNGKey)(np.array([m["seed"] for m in config["members"]]))
         state = init(keys, member_params(config, 0))
-    io.save_config(out, config)
+    runfiles.save_config(out, config)
     pre = config["pretrain_epochs"]
     t0 = time.time()
     bar = tqdm(range(start, config["epochs"]), initial=start, total=config["epochs"],
                desc="epochs", disable=args.quiet, dynamic_ncols=True)
     stop = cli.StopAtEpochEnd(say=tqdm.write, time_limit=args.time_limit, start=started,
-                              meta={"run": io.run_digest(config)})
+                              meta={"run": runfiles.run_digest(config)})
     with stop:
         for epoch in bar:
             if pre is not None and epoch >= pre:
@@ -396,7 +397,7 @@ def main(argv=None, experiment: str = "uof") -> int:
             m = jax.device_get(m)
             row = {"epoch": epoch + 1, "env_steps": int(np.mean(m["env_steps"])),
                    "wall_s": round(time.time() - t0, 2), **{k: v for k, v in m.items() if k != "env_steps"}}
-            io.append_metrics(out, row)
+            metrics.append_metrics(out, row)
             line = (f"epoch {epoch + 1:4d}  high-level success {np.mean(m['success']):.3f}  "
                     f"low-level (demo chain) {np.mean(m['low_success']):.3f}")
             if "success_all_goals" in m:

@@ -1,26 +1,26 @@
 """``python train.py gam --hooks 2C|3C|4C|3C+|3S --stage data|policy|gap|filter|all --out DIR``:
 the GAM pipeline of thesis ch. 6 (Algorithm 3), one stage at a time or all four in order.
 
-* ``data``: record the grasp data set (:func:`mjxa2.gam_data.record`) → ``grasps.npz``;
-* ``policy``: the manipulation DQN (:mod:`mjxa2.gam`; ``--actions cm|hm|slm``, SLM has nothing
+* ``data``: record the grasp data set (:func:`mjxa2.gam.data.record`) → ``grasps.npz``;
+* ``policy``: the manipulation DQN (:mod:`mjxa2.gam.policy`; ``--actions cm|hm|slm``, SLM has nothing
   to train) on the recorded grasps, ``--seeds`` seeds in one program → ``policy.npys``,
   ``policy_metrics.jsonl``; a run stopped mid-way resumes from its last finished epoch
   (``policy_partial.npys``, kept until the policy is saved) when run again with the same options
-  (both :func:`mjxa2.io.save_checkpoint` files: tree paths checked on restore);
+  (both :func:`mjxa2.core.checkpoint.save_checkpoint` files: tree paths checked on restore);
 * ``gap``: every recorded grasp labelled by the greedy policy of the first seed
-  (:meth:`envs_mjx.hook_manip.HookManip.label_grasps`) → ``labels.npz`` (the policy stage's
+  (:meth:`envs_mjx.hooks.hook_manip.HookManip.label_grasps`) → ``labels.npz`` (the policy stage's
   evaluation saves them; a policy trained before that is run again here); GAP
-  (:func:`mjxa2.gap.train`) fitted on the grasps of ``1 − --test-split`` of the scenes →
+  (:func:`mjxa2.gam.gap.train`) fitted on the grasps of ``1 − --test-split`` of the scenes →
   ``gap.msgpack``; held-out AUCs of the separation / drop heads and the movement MAE;
 * ``evaluate`` (not part of ``all``): the trained policy's seeds run again from every recorded
   grasp (the Fig. 6.6 numbers the policy stage records; for policies trained before it did);
-* ``filter``: Algorithm 3 on the held-out grasps (:mod:`mjxa2.magf`, one program): GAP's
+* ``filter``: Algorithm 3 on the held-out grasps (:mod:`mjxa2.gam.magf`, one program): GAP's
   predictions, MAGF strategies I, II, III (``--y1-min``, ``--y3-max``), the first seed's greedy
   policy run from every held-out grasp, and its separation / drop / movement on the kept grasps
   against all of them, and the share discarded.
 
 ``--data DIR`` takes DIR's recorded grasps (linked) in place of the data stage, so that SLM, HM
-and CM are trained and compared on one data set (``bench/gam_tables.sh``; ``eval.py --gam``
+and CM are trained and compared on one data set (``experiments/gam_tables.sh``; ``eval.py --gam``
 prints and draws Fig. 6.6 / 6.7). Every stage adds its section to ``metrics.json`` and its
 settings to ``config.json`` in ``--out``. Defaults are the thesis scale (250000 recorded grasps,
 from at most 40000 scenes; DQN 2e6 env steps; GAP 10000 steps); every number can be lowered for
@@ -43,9 +43,9 @@ import sys
 import time
 from pathlib import Path
 
-from mjxa2 import cli
+from mjxa2.cli import common as cli
 
-HOOKS = ("2C", "3C", "4C", "3C+", "3S")         # envs_mjx.hooks.TASKS (tested to agree)
+HOOKS = ("2C", "3C", "4C", "3C+", "3S")         # envs_mjx.hooks.hook_scene.TASKS (tested to agree)
 STAGES = ("data", "policy", "gap", "filter")
 EXTRA_STAGES = ("evaluate",)                    # not part of "all"
 ACTIONS = ("cm", "hm", "slm")
@@ -216,32 +216,32 @@ def validate(args) -> dict:
 # --- run-directory helpers -----------------------------------------------------------------------
 def _json(path: Path) -> dict:
     """The JSON object in ``path`` ({} where there is none); exit 2 naming a damaged file."""
-    from mjxa2 import io
+    from mjxa2.core import runfiles
     if not path.exists():
         return {}
     try:
-        value = io.read_json(path)
+        value = runfiles.read_json(path)
         if not isinstance(value, dict):
-            raise io.RunFileError(f"{path}: not a JSON object")
-    except io.RunFileError as e:
+            raise runfiles.RunFileError(f"{path}: not a JSON object")
+    except runfiles.RunFileError as e:
         fail(str(e))
     return value
 
 
 def _rows(out: Path) -> list[dict]:
     """The policy stage's metrics rows; exit 2 naming a damaged line."""
-    from mjxa2 import io
+    from mjxa2.core import metrics, runfiles
     try:
-        return io.load_metrics(out, POLICY_METRICS)
-    except io.RunFileError as e:
+        return metrics.load_metrics(out, POLICY_METRICS)
+    except runfiles.RunFileError as e:
         fail(str(e))
 
 
 def _update_json(path: Path, section: str, value) -> None:
-    from mjxa2 import io
+    from mjxa2.core import runfiles
     old = _json(path)
-    old[section] = _finite(io.to_jsonable(value))
-    io.write_text(path, json.dumps(old, indent=2) + "\n")
+    old[section] = _finite(runfiles.to_jsonable(value))
+    runfiles.write_text(path, json.dumps(old, indent=2) + "\n")
 
 
 def _finite(x):
@@ -264,21 +264,21 @@ def _save_config(out: Path, config: dict, stage: str) -> None:
                                          "seed": config["seed"]}
     elif stage in STAGES:                       # evaluate uses the saved policy settings
         old[stage] = config[stage]
-    from mjxa2 import io
-    io.write_text(path, json.dumps(io.to_jsonable(old), indent=2) + "\n")
+    from mjxa2.core import runfiles
+    runfiles.write_text(path, json.dumps(runfiles.to_jsonable(old), indent=2) + "\n")
 
 
 def _task(out: Path, actions: str):
     """The scene and manipulation task of the recorded data set, with action set ``actions``."""
     import dataclasses
 
-    from envs_mjx import hook_manip, hooks
-    from mjxa2 import gam_data
+    from envs_mjx.hooks import hook_manip, hook_scene as hooks
+    from mjxa2.gam import data as gam_data
 
     arrays, dcfg, _ = gam_data.load(out / GRASPS)
     rc = gam_data.RecordConfig(**{k: tuple(v) if isinstance(v, list) else v
                                   for k, v in dcfg["record"].items()})
-    hook_cfg, _, _, _, manip_cfg = gam_data._configs(dcfg["task"], rc)
+    hook_cfg, _, _, _, manip_cfg = gam_data.task_configs(dcfg["task"], rc)
     scene = hooks.HookScene(hook_cfg)
     manip = hook_manip.HookManip(scene, dataclasses.replace(manip_cfg,
                                                             action_set=actions.upper()))
@@ -318,7 +318,7 @@ def _split(scenes, test_split: float, seed: int):
 def stage_data(out: Path, config: dict, log) -> dict:
     import jax
 
-    from mjxa2 import gam_data
+    from mjxa2.gam import data as gam_data
     r = config["record"]
     cfg = gam_data.RecordConfig(**{k: tuple(v) if isinstance(v, list) else v
                                    for k, v in r.items()})
@@ -337,7 +337,8 @@ def stage_policy(out: Path, config: dict, log) -> dict:
     import jax
     import numpy as np
 
-    from mjxa2 import gam, gam_data, io
+    from mjxa2.gam import policy as gam, data as gam_data
+    from mjxa2.core import checkpoint, metrics, runfiles
     pcfg = config["policy"]
     scene, manip, arrays, _ = _task(out, pcfg["actions"])
     t0 = time.time()
@@ -345,7 +346,7 @@ def stage_policy(out: Path, config: dict, log) -> dict:
         result = {"actions": "slm", "trained": False,
                   "recorded": _evaluate(config, manip, arrays, None, None, log, out)}
         _update_json(out / METRICS, "policy", result)
-        io.save_checkpoint(out, {}, {"actions": "slm"}, POLICY)   # last: the "done" mark
+        checkpoint.save_checkpoint(out, {}, {"actions": "slm"}, POLICY)   # last: the "done" mark
         return result
     if len(arrays["hook"]) == 0:
         fail(f"{out / GRASPS} holds no grasp to train on")
@@ -365,7 +366,7 @@ def stage_policy(out: Path, config: dict, log) -> dict:
     options = {"policy": pcfg, "seed": config["seed"]}
     try:
         done, ts, wall0 = load_partial(out, options, shapes)
-    except io.RunFileError as e:
+    except runfiles.RunFileError as e:
         fail(str(e))
     if done:
         log(f"policy: resumed after epoch {done}/{n_epochs} ({out / PARTIAL})")
@@ -380,12 +381,12 @@ def stage_policy(out: Path, config: dict, log) -> dict:
         m = {k: np.asarray(v).mean(axis=-1) for k, v in jax.device_get(m).items()}
         row = {"epoch": e + 1, "env_steps": np.asarray(ts.env_steps),
                "wall_s": round(time.time() - t0, 2), **m}
-        io.append_metrics(out, row, POLICY_METRICS)
+        metrics.append_metrics(out, row, POLICY_METRICS)
         log(f"policy epoch {e + 1}/{n_epochs}: env steps {int(np.mean(ts.env_steps))}, "
             f"separated {np.mean(m['separated']):.3f}, dropped {np.mean(m['dropped']):.3f}, "
             f"return {np.mean(m['return']):.2f}")
         save_partial(out, options, e + 1, ts, time.time() - t0)
-    last = io.load_metrics(out, POLICY_METRICS)[-1]       # the final epoch's metrics
+    last = metrics.load_metrics(out, POLICY_METRICS)[-1]       # the final epoch's metrics
     m = {k: np.asarray(v) for k, v in last.items() if k not in ("epoch", "env_steps", "wall_s")}
     result = {"actions": pcfg["actions"], "trained": True, "epochs": n_epochs,
               "env_steps": np.asarray(ts.env_steps), "updates": np.asarray(ts.agent.updates),
@@ -393,7 +394,7 @@ def stage_policy(out: Path, config: dict, log) -> dict:
               "recorded": _evaluate(config, manip, arrays, agent, ts.agent, log, out)}
     result["wall_s"] = round(time.time() - t0, 2)
     _update_json(out / METRICS, "policy", result)
-    io.save_checkpoint(out, ts.agent, {"actions": pcfg["actions"]}, POLICY)   # "done" mark
+    checkpoint.save_checkpoint(out, ts.agent, {"actions": pcfg["actions"]}, POLICY)   # "done" mark
     (out / PARTIAL).unlink(missing_ok=True)
     return result
 
@@ -401,10 +402,10 @@ def stage_policy(out: Path, config: dict, log) -> dict:
 def save_partial(out: Path, options: dict, epochs: int, ts, wall_s: float) -> None:
     """The policy stage's whole training state (networks, optimiser, buffer, RNG) after
     ``epochs`` epochs, with the options it was trained under (policy options, seed) in its
-    header: :func:`mjxa2.io.save_checkpoint`, atomic, so a run killed at any moment (a GPU
+    header: :func:`mjxa2.core.checkpoint.save_checkpoint`, atomic, so a run killed at any moment (a GPU
     call's limit) resumes from its last epoch."""
-    from mjxa2 import io
-    io.save_checkpoint(out, ts, {"epochs": epochs, "wall_s": round(wall_s, 2),
+    from mjxa2.core import checkpoint
+    checkpoint.save_checkpoint(out, ts, {"epochs": epochs, "wall_s": round(wall_s, 2),
                                  "options": options}, PARTIAL)
 
 
@@ -412,19 +413,19 @@ def load_partial(out: Path, options: dict, template):
     """``(epochs done, state, wall s)`` from :func:`save_partial`'s file when it was written
     under the same ``options``; else ``(0, template, 0.0)`` (a fresh start). The metrics
     file keeps the rows of the epochs done. A damaged file, or one whose tree paths, shapes
-    or dtypes differ from ``template``'s, raises :class:`mjxa2.io.RunFileError`."""
-    from mjxa2 import io
+    or dtypes differ from ``template``'s, raises :class:`mjxa2.core.runfiles.RunFileError`."""
+    from mjxa2.core import checkpoint, metrics, runfiles
     if not (out / PARTIAL).exists():
         return 0, template, 0.0
-    meta = io.check_checkpoint(out, template, PARTIAL)
-    if meta.get("options") != json.loads(json.dumps(io.to_jsonable(options))):
+    meta = checkpoint.check_checkpoint(out, template, PARTIAL)
+    if meta.get("options") != json.loads(json.dumps(runfiles.to_jsonable(options))):
         return 0, template, 0.0
     done = meta.get("epochs")
     if type(done) is not int or done < 1:
-        raise io.RunFileError(f"{out / PARTIAL}: its header has no epoch count")
-    io.check_epochs(out, io.load_metrics(out, POLICY_METRICS), done, POLICY_METRICS)
-    state = io.load_checkpoint(out, template, PARTIAL)
-    io.truncate_metrics(out, done, POLICY_METRICS)
+        raise runfiles.RunFileError(f"{out / PARTIAL}: its header has no epoch count")
+    metrics.check_epochs(out, metrics.load_metrics(out, POLICY_METRICS), done, POLICY_METRICS)
+    state = checkpoint.load_checkpoint(out, template, PARTIAL)
+    metrics.truncate_metrics(out, done, POLICY_METRICS)
     return done, state, meta.get("wall_s", 0.0)
 
 
@@ -437,7 +438,8 @@ def _evaluate(config: dict, manip, arrays: dict, agent, states, log, out: Path |
     import jax.numpy as jnp
     import numpy as np
 
-    from mjxa2 import gam, gam_data, io
+    from mjxa2.gam import policy as gam, data as gam_data
+    from mjxa2.core import runfiles
     t = time.time()
     task = gam_data.FromRestart(manip)
     grasps = gam_data.restart_grasps(arrays)
@@ -454,7 +456,7 @@ def _evaluate(config: dict, manip, arrays: dict, agent, states, log, out: Path |
     res["grasps"] = int(len(arrays["hook"]))
     if out is not None:                     # the first seed's outcomes are GAP's labels
         first = {k: np.asarray(v) for k, v in labels[0]._asdict().items()}
-        io.atomic_write(out / LABELS, lambda f: np.savez_compressed(f, **first))
+        runfiles.atomic_write(out / LABELS, lambda f: np.savez_compressed(f, **first))
         res["labels"] = LABELS
     res["wall_s"] = round(time.time() - t, 2)
     log(f"greedy {manip.cfg.action_set} on {res['grasps']} recorded grasps: separated "
@@ -467,13 +469,13 @@ def _saved_policy(out: Path, manip, pcfg: dict):
     """``(agent, states)``: the policy stage's agent and its seeds' saved states."""
     import jax
 
-    from mjxa2 import io
+    from mjxa2.core import checkpoint, runfiles
     agent = _agent(manip, pcfg)
     template = jax.eval_shape(lambda: jax.vmap(agent.init)(
         jax.random.split(jax.random.PRNGKey(0), pcfg["seeds"])))
     try:
-        return agent, io.load_checkpoint(out, template, POLICY)
-    except io.RunFileError as e:
+        return agent, checkpoint.load_checkpoint(out, template, POLICY)
+    except runfiles.RunFileError as e:
         fail(str(e))
 
 
@@ -497,7 +499,7 @@ def _load_policy(out: Path, manip, pcfg: dict):
     import jax
     import jax.numpy as jnp
 
-    from mjxa2 import gam
+    from mjxa2.gam import policy as gam
     if manip.num_actions == 0:
         return lambda obs: jnp.zeros((), jnp.int32)
     agent, state = _saved_policy(out, manip, pcfg)
@@ -511,7 +513,8 @@ def stage_gap(out: Path, config: dict, log) -> dict:
     import numpy as np
     from flax import serialization
 
-    from mjxa2 import gam_data, gap, io
+    from mjxa2.gam import data as gam_data, gap
+    from mjxa2.core import runfiles
     old = _json(out / "config.json")
     pcfg = old.get("policy", config["policy"])
     gcfg = config["gap"]
@@ -533,7 +536,7 @@ def stage_gap(out: Path, config: dict, log) -> dict:
         lab = _jit(config, lambda g: task.label_grasps(policy, g, min(gcfg["label_batch"],
                                                                   len(arrays["hook"]))))(grasps)
         lab = {k: np.asarray(v) for k, v in lab._asdict().items()}
-        io.atomic_write(out / LABELS, lambda f: np.savez_compressed(f, **lab))
+        runfiles.atomic_write(out / LABELS, lambda f: np.savez_compressed(f, **lab))
     t_label = time.time() - t0
     log(f"{'labels of the policy stage' if saved else 'labelled'}: {len(lab['separated'])} "
         f"grasps in {t_label:.1f} s: separated "
@@ -547,7 +550,7 @@ def stage_gap(out: Path, config: dict, log) -> dict:
                         steps=gcfg["steps"])
     params, losses = gap.train(jax.random.PRNGKey(config["seed"] + 2), jnp.asarray(x[train]),
                                labels, net)
-    io.atomic_write(out / GAP, lambda f: f.write(
+    runfiles.atomic_write(out / GAP, lambda f: f.write(
         serialization.msgpack_serialize(jax.device_get(params))))
     pred = jax.device_get(gap.predict(params, x[test], net))
     result = {"grasps": int(len(x)), "train": int(train.sum()), "test": int(test.sum()),
@@ -565,7 +568,7 @@ def stage_gap(out: Path, config: dict, log) -> dict:
 
 
 def stage_filter(out: Path, config: dict, log) -> dict:
-    """Algorithm 3 on the held-out grasps (:func:`mjxa2.magf.make_algorithm3`, one program): GAP
+    """Algorithm 3 on the held-out grasps (:func:`mjxa2.gam.magf.make_algorithm3`, one program): GAP
     → MAGF I / II / III → the first seed's greedy policy run from every held-out grasp → Fig.
     6.7's rates on the kept ones; ``labels_agree``: the share of those episodes whose
     separation and drop match the GAP labels (the same policy and grasps)."""
@@ -573,7 +576,7 @@ def stage_filter(out: Path, config: dict, log) -> dict:
     import numpy as np
     from flax import serialization
 
-    from mjxa2 import gam_data, gap, magf
+    from mjxa2.gam import data as gam_data, gap, magf
     old = _json(out / "config.json")
     gcfg = old.get("gap", config["gap"])
     pcfg = old.get("policy", config["policy"])
@@ -634,6 +637,6 @@ def main(argv=None) -> int:
 
 
 def _short(result: dict) -> dict:
-    from mjxa2 import io
-    return {k: v for k, v in io.to_jsonable(result).items() if not isinstance(v, list)
+    from mjxa2.core import runfiles
+    return {k: v for k, v in runfiles.to_jsonable(result).items() if not isinstance(v, list)
             or len(v) <= 4}

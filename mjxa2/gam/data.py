@@ -2,25 +2,25 @@
 
 :func:`record` runs the recording pipeline of 6.4.1 on a hook task:
 
-1. ``n_scenes`` dropped hook piles (:meth:`envs_mjx.hooks.HookScene.generate`, vmapped over
+1. ``n_scenes`` dropped hook piles (:meth:`envs_mjx.hooks.hook_scene.HookScene.generate`, vmapped over
    ``chunk`` scenes per program); the scenes still moving after the settle time are dropped;
-2. each scene's point cloud (:func:`mjxa2.grasping.point_cloud`) and its ``grasps_per_scene``
-   = 10 best antipodal grasps (:func:`mjxa2.grasping.antipodal_grasps`);
+2. each scene's point cloud (:func:`mjxa2.gam.camera.point_cloud`) and its ``grasps_per_scene``
+   = 10 best antipodal grasps (:func:`mjxa2.gam.grasp_sampler.antipodal_grasps`);
 3. each valid grasp executed (:meth:`HookScene.grasp`); it is *held* when both fingers touch one
-   hook (:meth:`envs_mjx.hook_manip.HookManip.held`), and that hook is the grasped one (read from
+   hook (:meth:`envs_mjx.hooks.hook_manip.HookManip.held`), and that hook is the grasped one (read from
    the simulation, not from the generator, which knows nothing of hooks);
 4. the held grasps' restart states gathered on the host and run through the stability test
    (:meth:`HookManip.stable`: each of the 12 CM actions once from the grasp state), in fixed-size
    padded batches of ``stab_chunk`` (one compiled program); the stable ones are kept;
-5. the 256-d feature of every kept grasp (:func:`mjxa2.grasping.features`) from a PointNet
-   trained self-supervised (:func:`mjxa2.grasping.train_encoder`, ``encoder_steps``) on the
+5. the 256-d feature of every kept grasp (:func:`mjxa2.gam.pointnet.features`) from a PointNet
+   trained self-supervised (:func:`mjxa2.gam.pointnet.train_encoder`, ``encoder_steps``) on the
    clouds of the first chunk (its first ``encoder_scenes``, settled or not: one compiled shape):
    clouds of the data set itself, but not all of them (16384 points per scene are not kept
    across chunks).
 
 Per kept grasp the data set holds the restart state (``qpos``, ``qvel``, ``mocap_pos``,
 ``mocap_quat``, ``ctrl``, ``qacc_warmstart``: :func:`grasp_states` rebuilds the
-:class:`envs_mjx.hook_manip.Grasp` with ``mjx.forward``; the stability test ran on exactly this
+:class:`envs_mjx.hooks.hook_manip.Grasp` with ``mjx.forward``; the stability test ran on exactly this
 rebuilt state), the grasp pose (``tip``, ``rot``, ``quat``), ``hook``, ``width``, ``score``,
 ``feature`` and ``scene`` (its scene's index). :func:`save` writes a compressed ``.npz`` whose
 ``config`` entry is the generation config as a JSON string, ``counts`` likewise;
@@ -81,21 +81,23 @@ class RecordConfig:
     """XLA backend optimisation level 0 (less compile time, slower programs: tests, smoke runs)"""
 
 
-def _configs(task: str, cfg: RecordConfig):
-    from envs_mjx import hook_manip, hooks
-    from mjxa2 import grasping
+def task_configs(task: str, cfg: RecordConfig):
+    """The hook scene, camera, grasp, encoder and manipulation configs of hook task ``task``
+    under ``cfg``'s overrides (its zero fields keep the defaults)."""
+    from envs_mjx.hooks import hook_manip, hook_scene as hooks
+    from mjxa2.gam import camera, grasp_sampler, pointnet
 
     or_ = lambda v, d: v if v else d
     hc = hooks.HookConfig()
     hook = dataclasses.replace(hc, task=task, settle_steps=or_(cfg.settle_steps, hc.settle_steps),
                                close_steps=or_(cfg.close_steps, hc.close_steps))
-    cc = grasping.CameraConfig()
+    cc = camera.CameraConfig()
     cam = dataclasses.replace(cc, resolution=or_(cfg.resolution, cc.resolution))
-    gc = grasping.GraspConfig()
+    gc = grasp_sampler.GraspConfig()
     grasp = dataclasses.replace(gc, n_points=or_(cfg.n_points, gc.n_points),
                                 n_seeds=or_(cfg.n_seeds, gc.n_seeds),
                                 n_angles=or_(cfg.n_angles, gc.n_angles))
-    enc = grasping.EncoderConfig(hidden=tuple(cfg.encoder_hidden), steps=cfg.encoder_steps,
+    enc = pointnet.EncoderConfig(hidden=tuple(cfg.encoder_hidden), steps=cfg.encoder_steps,
                                  batch=cfg.encoder_batch, grasp_cfg=grasp)
     mc = hook_manip.ManipConfig()
     manip = dataclasses.replace(mc, move_steps=or_(cfg.move_steps, mc.move_steps),
@@ -118,10 +120,10 @@ def restore(scene, state: dict):
 
 
 def grasp_states(scene, data: dict, index=None):
-    """The batched :class:`envs_mjx.hook_manip.Grasp` of a loaded data set (rows ``index``)."""
+    """The batched :class:`envs_mjx.hooks.hook_manip.Grasp` of a loaded data set (rows ``index``)."""
     import jax
     import jax.numpy as jnp
-    from envs_mjx.hook_manip import Grasp
+    from envs_mjx.hooks.hook_manip import Grasp
 
     pick = (lambda a: a) if index is None else (lambda a: a[index])
     state = {f: jnp.asarray(pick(data[f])) for f in STATE_FIELDS}
@@ -130,11 +132,11 @@ def grasp_states(scene, data: dict, index=None):
 
 
 def restart_grasps(data: dict, index=None):
-    """The grasps of a loaded data set as a :class:`envs_mjx.hook_manip.Grasp` whose ``data`` is
+    """The grasps of a loaded data set as a :class:`envs_mjx.hooks.hook_manip.Grasp` whose ``data`` is
     the restart-state dict (72 floats per "2C" grasp, not a full ``mjx.Data``), for
     :class:`FromRestart`."""
     import jax.numpy as jnp
-    from envs_mjx.hook_manip import Grasp
+    from envs_mjx.hooks.hook_manip import Grasp
 
     pick = (lambda a: a) if index is None else (lambda a: a[index])
     return Grasp(data={f: jnp.asarray(pick(data[f])) for f in STATE_FIELDS},
@@ -142,9 +144,9 @@ def restart_grasps(data: dict, index=None):
 
 
 class FromRestart:
-    """A :class:`envs_mjx.hook_manip.HookManip` taking :func:`restart_grasps`' grasps: each
+    """A :class:`envs_mjx.hooks.hook_manip.HookManip` taking :func:`restart_grasps`' grasps: each
     episode first rebuilds its ``mjx.Data`` (:func:`restore`), so that a data set of 250000
-    grasps fits in memory. Has what :func:`mjxa2.gam.make_train` and ``label_grasps`` use."""
+    grasps fits in memory. Has what :func:`mjxa2.gam.policy.make_train` and ``label_grasps`` use."""
 
     def __init__(self, manip):
         self.manip = manip
@@ -152,27 +154,27 @@ class FromRestart:
         self.num_actions = manip.num_actions
 
     def rollout(self, grasp, policy, key):
-        from envs_mjx.hook_manip import Grasp
+        from envs_mjx.hooks.hook_manip import Grasp
         g = Grasp(data=restore(self.manip.scene, grasp.data), hook=grasp.hook)
         return self.manip.rollout(g, policy, key)
 
     def label_grasps(self, policy_fn, states, batch_size=None):
-        from envs_mjx.hook_manip import HookManip
+        from envs_mjx.hooks.hook_manip import HookManip
         return HookManip.label_grasps(self, policy_fn, states, batch_size)
 
 
-def _programs(task: str, cfg: RecordConfig):
+def task_programs(task: str, cfg: RecordConfig):
     """The scene, manipulation task and the jitted pieces of :func:`record`."""
     import jax
     import jax.numpy as jnp
 
-    from envs_mjx import hook_manip, hooks
-    from mjxa2 import grasping
+    from envs_mjx.hooks import hook_manip, hook_scene as hooks
+    from mjxa2.gam import camera, grasp_sampler, pointnet
 
-    hook_cfg, cam, gcfg, enc, manip_cfg = _configs(task, cfg)
+    hook_cfg, cam, gcfg, enc, manip_cfg = task_configs(task, cfg)
     scene = hooks.HookScene(hook_cfg)
     manip = hook_manip.HookManip(scene, manip_cfg)
-    keep, exclude = grasping.hook_geoms(scene), grasping.gripper_bodies(scene)
+    keep, exclude = camera.hook_geoms(scene), camera.gripper_bodies(scene)
     jit = (lambda f: jax.jit(f, compiler_options={"xla_backend_optimization_level": 0})) \
         if cfg.fast_compile else jax.jit
     n_hooks, k = scene.n_hooks, cfg.grasps_per_scene
@@ -180,8 +182,8 @@ def _programs(task: str, cfg: RecordConfig):
     def one_scene(key):
         k_gen, k_grasp = jax.random.split(key)
         d = scene.generate(k_gen)
-        cloud = grasping.point_cloud(scene.sys, d, keep, exclude, cam)
-        g = grasping.antipodal_grasps(k_grasp, cloud.points, cloud.normals, cloud.valid, k, gcfg)
+        cloud = camera.point_cloud(scene.sys, d, keep, exclude, cam)
+        g = grasp_sampler.antipodal_grasps(k_grasp, cloud.points, cloud.normals, cloud.valid, k, gcfg)
 
         def execute(tip, quat):
             gd = scene.grasp(d, tip, quat)
@@ -194,12 +196,12 @@ def _programs(task: str, cfg: RecordConfig):
     perceive = jit(jax.vmap(one_scene))
 
     def train(key, clouds):
-        return grasping.train_encoder(key, clouds, cfg=enc)
+        return pointnet.train_encoder(key, clouds, cfg=enc)
 
     train = jit(train)
 
     def feats(params, clouds, grasps):
-        return jax.vmap(lambda c, g: grasping.features(params, c.points, c.valid, g, enc))(
+        return jax.vmap(lambda c, g: pointnet.features(params, c.points, c.valid, g, enc))(
             clouds, grasps)
 
     feats = jit(feats)
@@ -219,11 +221,11 @@ def record(key, task: str, n_scenes: int, cfg: RecordConfig = RecordConfig(),
     counts ``scenes``, ``settled``, ``proposed`` (valid TAGs of settled scenes), ``held``,
     ``stable``, ``kept`` and the wall times. ``max_grasps`` > 0: stop after the chunk that brings
     the stable grasps to it and keep the first ``max_grasps`` (the thesis' 250000 per task).
-    ``programs``: ``(perceive, train, feats, stability)`` in place of :func:`_programs`' (tests)."""
+    ``programs``: ``(perceive, train, feats, stability)`` in place of :func:`task_programs`' (tests)."""
     import jax
 
     log = log or (lambda *_: None)
-    perceive, train, feats, stability = programs or _programs(task, cfg)[2:6]
+    perceive, train, feats, stability = programs or task_programs(task, cfg)[2:6]
     t0 = time.time()
     chunk = max(1, min(cfg.chunk, n_scenes))
     n_chunks = -(-n_scenes // chunk)

@@ -45,7 +45,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from envs_mjx import fixed_solver
+from envs_mjx.gripper import fixed_solver
 from envs_mjx.core import GoalEnv, State
 
 TABLE_Z = 0.16
@@ -120,11 +120,11 @@ class SceneConfig:
     lets a block grasped 1.25 cm off its centre turn ≈ 11° and one at 1.5 cm, where the capsule
     meets its edge, flip out: ``tests/test_blocks.py``; two cost ≈ 17 % more CPU physics,
     ``bench/finger_pads_cost.py``). GAM's contact
-    reads (``hook_manip.finger_geoms``) and grasp checks (``mjxa2/grasping.py``) assume one."""
+    reads (``hook_manip.finger_geoms``) and grasp checks (``mjxa2/gam/grasp_sampler.py``) assume one."""
     solver_loop: str = "while"
     """``while``: MJX's solver loop (data-dependent, its predicate read on the host each iteration
     on a GPU); ``fixed``: the same iterations as a loop of known trip count, the same result
-    (:mod:`envs_mjx.fixed_solver`; an experiment for the latency-bound loop, not yet timed on a GPU)"""
+    (:mod:`envs_mjx.gripper.fixed_solver`; an experiment for the latency-bound loop, not yet timed on a GPU)"""
     impl: str = "jax"
     """physics implementation: ``jax`` (MJX-JAX, any device), ``warp`` (MuJoCo Warp through
     MJX: its CUDA kernels on an NVIDIA GPU, warp-lang's CPU kernels elsewhere) or ``auto``
@@ -242,8 +242,8 @@ def with_physics(cfg: SceneConfig, substeps: int | None = None,
     At 0.04 s: 6 substeps (0.00667 s) solve the scripted tasks as 10 do, 5 (0.008 s) go unstable
     (``bench/solver_settings.py``). ``finger_kp``: the fingers' actuator gain (at 0.004 s, 1000
     is stable with the 0.02 kg fingers, 3000 is not; at 0.00667 s, 1000 is not either:
-    ``bench/uof_place_physics.py``). ``finger_pad_dx``: two capsules per finger at x = ±dx;
-    ``solver_loop``: ``while`` or ``fixed`` (:mod:`envs_mjx.fixed_solver`)."""
+    ``experiments/probes/uof_place_physics.py``). ``finger_pad_dx``: two capsules per finger at x = ±dx;
+    ``solver_loop``: ``while`` or ``fixed`` (:mod:`envs_mjx.gripper.fixed_solver`)."""
     if substeps is not None:
         period = cfg.timestep * cfg.substeps
         cfg = dataclasses.replace(cfg, substeps=substeps, timestep=period / substeps)
@@ -361,7 +361,7 @@ class GripperEnv(GoalEnv):
         #: MuJoCo Warp's contact room for a whole call's batch, and constraint rows per world
         self.naconmax, self.njmax = contacts * max(1, scene.worlds), rows
         m = self.mj_model
-        self._gripper_qpos = m.jnt_qposadr[m.joint("gripper").id]
+        self.gripper_qpos = m.jnt_qposadr[m.joint("gripper").id]
         self._gripper_qvel = m.jnt_dofadr[m.joint("gripper").id]
         self._finger_qpos = np.array([m.jnt_qposadr[m.joint(f).id] for f in ("finger_l", "finger_r")])
         self._finger_qvel = np.array([m.jnt_dofadr[m.joint(f).id] for f in ("finger_l", "finger_r")])
@@ -376,7 +376,7 @@ class GripperEnv(GoalEnv):
 
     def goal_parts(self) -> dict[str, int]:
         """Where xyz targets sit in the goal vector: block geom name (or ``"tip"``) → offset.
-        Used to draw the goal (:func:`mjxa2.render.goal_markers`)."""
+        Used to draw the goal (:func:`mjxa2.core.render.goal_markers`)."""
         return {}
 
     # --- brax Env API --------------------------------------------------------------------------
@@ -403,7 +403,7 @@ class GripperEnv(GoalEnv):
         ``sys`` replaces ``self.sys`` (e.g. with per-episode geom sizes)."""
         sys = self.sys if sys is None else sys
         data = self.make_data()
-        tip = qpos[self._gripper_qpos:self._gripper_qpos + 3]
+        tip = qpos[self.gripper_qpos:self.gripper_qpos + 3]
         ctrl = jnp.full(self.mj_model.nu, self.scene.finger_max)
         data = data.replace(qpos=qpos, mocap_pos=data.mocap_pos.at[0].set(tip), ctrl=ctrl)
         with fixed_solver.patched(self.scene.solver_loop == "fixed"):
@@ -467,7 +467,7 @@ class GripperEnv(GoalEnv):
 
     # --- state readers -------------------------------------------------------------------------
     def tip_pos(self, data: mjx.Data) -> jax.Array:
-        return data.qpos[self._gripper_qpos:self._gripper_qpos + 3]
+        return data.qpos[self.gripper_qpos:self.gripper_qpos + 3]
 
     def finger_width(self, data: mjx.Data) -> jax.Array:
         return jnp.sum(data.qpos[self._finger_qpos])[None]
