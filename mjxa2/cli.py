@@ -6,6 +6,22 @@ from __future__ import annotations
 import argparse
 import sys
 
+#: ``train.py``'s experiments: the first word of its command line
+EXPERIMENTS = ("a2", "uof", "hac", "gam")
+
+
+def main(argv=None) -> int:
+    """``train.py [a2|uof|hac|gam] [options]``: the experiment's command line."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] in (["uof"], ["hac"]):
+        from mjxa2 import cli_uof
+        return cli_uof.main(argv[1:], argv[0])
+    if argv[:1] == ["gam"]:
+        from mjxa2 import cli_gam
+        return cli_gam.main(argv[1:])
+    from mjxa2 import cli_a2
+    return cli_a2.main(argv)
+
 
 class Parser(argparse.ArgumentParser):
     """``argparse`` whose errors are one line and exit code 2."""
@@ -19,6 +35,60 @@ def fail(prog: str, message: str):
     """Exit with code 2 and ``PROG: error: MESSAGE``."""
     sys.stderr.write(f"{prog}: error: {message}\n")
     sys.exit(2)
+
+
+def add_members_options(p: argparse.ArgumentParser, names: str, example: str) -> None:
+    """``--seeds``, ``--seed-start``, ``--grid`` (over ``names``) and ``--also``: the members
+    of one vmapped program."""
+    p.add_argument("--seeds", type=int, default=3, help="number of seeds, run as one program")
+    p.add_argument("--seed-start", type=int, default=0, help="first seed")
+    p.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
+                   help=f"sweep {names} in one program (repeatable: Cartesian product)")
+    p.add_argument("--also", action="append", default=[], metavar='"NAME=V1,V2 [NAME=...]"',
+                   help="more grid points in the same program, a Cartesian block of its own "
+                        f"(repeatable), e.g. {example}")
+
+
+def members_grids(prog: str, args, parse) -> tuple[dict, list[dict]]:
+    """``(grid, also blocks)`` of ``--grid`` / ``--also``, each parsed by ``parse`` (a list
+    of ``NAME=V1,V2`` → a dict; ValueError, or exit 2 itself, on a bad one)."""
+    if any(not block.split() for block in args.also):
+        fail(prog, '--also takes a quoted block "NAME=V1,V2 [NAME=...]", got an empty one')
+    try:
+        return parse(args.grid), [parse(block.split()) for block in args.also]
+    except ValueError as e:
+        fail(prog, str(e).replace("bad --grid", "bad --grid/--also"))
+
+
+def add_run_options(p: argparse.ArgumentParser, default_out: str, limit: str) -> None:
+    """``--out``, ``--resume``, ``--checkpoint-every``, ``--time-limit`` (its default:
+    ``limit``) and ``--quiet``: the run directory and the epoch loop (:mod:`mjxa2.runner`)."""
+    p.add_argument("--out", default=None, help=f"run directory (default {default_out})")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument("--checkpoint-every", type=int, default=1,
+                   help="epochs between checkpoints (0: none)")
+    p.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                   help="stop (checkpoint saved) after the last epoch that ends within SECONDS "
+                        f"of the start (0: no limit; {limit})")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def check_least(prog: str, args, lows: dict) -> None:
+    """Exit 2 where an option ``args.<name>`` is below ``lows[name]``."""
+    for name, low in lows.items():
+        value = getattr(args, name)
+        if value < low:
+            fail(prog, f"--{name.replace('_', '-')} must be >= {low}, got {value:g}")
+
+
+def check_run_options(prog: str, args) -> None:
+    """Exit 2 on a bad ``--seeds``, ``--seed-start``, ``--epochs``, ``--checkpoint-every`` or
+    ``--time-limit``."""
+    check_least(prog, args, {"seeds": 1, "seed_start": 0, "checkpoint_every": 0})
+    if args.epochs is not None and args.epochs < 1:
+        fail(prog, f"--epochs must be >= 1, got {args.epochs}")
+    if args.time_limit is not None and args.time_limit < 0:
+        fail(prog, f"--time-limit must be >= 0 seconds, got {args.time_limit:g}")
 
 
 def add_physics_options(p: argparse.ArgumentParser) -> None:
@@ -93,52 +163,6 @@ def physics_options(args, task: str, prog: str) -> dict | None:
     return physics
 
 
-def keep_recorded_impl(config: dict, old: dict, requested: str) -> dict:
-    """On ``--resume``, in place: with ``--physics-impl auto`` the run goes on with the physics
-    it recorded (a config without ``physics``, or without its ``impl``, ran on MJX-JAX),
-    whatever this machine would pick; an explicit ``jax`` / ``warp`` is compared like any other
-    option. Returns ``config``."""
-    if requested != "auto" or "task" not in config:
-        return config
-    recorded = (old.get("physics") or {}).get("impl", "jax")
-    physics = dict(config.get("physics") or {"substeps": None, "solver": None})
-    physics["impl"] = recorded
-    if recorded == "jax" and not any(v is not None for k, v in physics.items() if k != "impl"):
-        config.pop("physics", None)
-    else:
-        config["physics"] = physics
-    return config
-
-
-def check_resumed_config(prog: str, out, config: dict, physics_impl: str, ignore,
-                         legacy: dict | None = None) -> dict:
-    """``--resume``: the run's recorded ``config.json``, read before anything is compiled.
-    ``config`` (this command line's) takes the recorded physics (:func:`keep_recorded_impl`),
-    task (``env``) and agent configs; ``legacy`` fills the recorded ``run`` entries a run made
-    before they existed lacks (the values it ran with). Exits 2 with one line where the run
-    files are missing or damaged, or where the two differ in a key other than ``ignore``.
-    Returns the recorded config."""
-    from mjxa2 import io
-
-    if not io.has_checkpoint(out) or not (out / io.CONFIG).exists():
-        fail(prog, f"--resume: no run with a checkpoint in {out}")
-    try:
-        old = io.load_config(out)
-    except io.RunFileError as e:
-        fail(prog, str(e))
-    keep_recorded_impl(config, old, physics_impl)
-    for key in ("env", "agent_config"):     # the task and agent as the run recorded them
-        if key in old:
-            config[key] = old[key]
-    for k, v in (legacy or {}).items():
-        old.get("run", {}).setdefault(k, v)
-    diff = sorted(k for k in set(old) | set(config) if k not in ignore
-                  and io.to_jsonable(old.get(k)) != io.to_jsonable(config.get(k)))
-    if diff:
-        fail(prog, f"--resume: {out} holds a different run (differs in: {', '.join(diff)})")
-    return old
-
-
 def run_config(config: dict):
     """The ``loop.RunConfig`` of an A2 run's ``config.json`` (its ``run`` entry)."""
     import dataclasses
@@ -167,70 +191,6 @@ def load_a2_checkpoint(run_dir, config: dict, env):
     agent = make_agent(config["agent"], env)
     init, _ = loop.vmapped(env, agent, run_config(config))
     return agent, io.load_checkpoint(run_dir, a2_template(init, config["members"]))
-
-
-def check_out(prog: str, out) -> None:
-    """Exit 2 where ``--out`` names something that is not a directory (or under a file)."""
-    from pathlib import Path
-
-    out = Path(out)
-    for p in (out, *out.parents):
-        if p.exists():
-            if not p.is_dir():
-                fail(prog, f"--out {out}: {p} is a file, not a directory")
-            break
-
-
-def check_resume(prog: str, out, config: dict, template, epochs: int) -> tuple[int, bool]:
-    """Everything ``--resume`` reads, validated before anything is compiled, the files left as
-    they are: ``metrics.jsonl`` (rows 1, 2, … covering the checkpoint's epochs), the
-    checkpoint against the run's state ``template`` (tree paths, dtypes, shapes, length) and
-    against its config (the digest in its header), and ``epochs`` against the epochs done.
-    Returns ``(epochs done, nothing to do)``; exits 2 with one line naming the file and the
-    problem, or where ``epochs`` is fewer than those done."""
-    from mjxa2 import io
-
-    try:
-        meta = io.check_checkpoint(out, template)
-        done = meta.get("epoch")
-        if type(done) is not int or done < 0:
-            raise io.RunFileError(f"{out / io.CHECKPOINT}: its header has no epoch count")
-        if meta.get("run") != io.run_digest(config):
-            raise io.RunFileError(f"{out / io.CHECKPOINT}: another run's checkpoint (its run "
-                                  f"digest {meta.get('run')} is not {io.run_digest(config)}, "
-                                  f"that of {out / io.CONFIG})")
-        io.check_epochs(out, io.load_metrics(out), done)
-    except io.RunFileError as e:
-        fail(prog, str(e))
-    if epochs < done:
-        fail(prog, f"--resume --epochs {epochs}: {out} has finished {done} epochs; give "
-                   f"--epochs {done} or more (the run is left as it is)")
-    return done, epochs == done
-
-
-def check_agent_config(prog: str, out, recorded: dict, current: dict) -> None:
-    """Exit 2 (before anything is compiled) where the agent this code builds for a resumed run
-    is not the one it recorded — a setting changed, or added since the run was made (e.g.
-    DQN's input normalisation): the checkpoint would be trained on under other rules."""
-    from mjxa2 import io
-
-    new, old = io.to_jsonable(current), io.to_jsonable(recorded)
-    diff = sorted(k for k in set(new) | set(old) if new.get(k, "<absent>") != old.get(k, "<absent>"))
-    if diff:
-        fail(prog, f"--resume: {out} was trained with other agent settings than this code "
-                   f"builds (differs in: {', '.join(diff)}); resume it with the code it was "
-                   f"made with")
-
-
-def check_state_epoch(prog: str, out, state, done: int) -> None:
-    """Exit 2 where a restored state's epoch counter is not its checkpoint header's."""
-    import numpy as np
-
-    from mjxa2 import io
-
-    epoch = int(np.asarray(state.epoch).reshape(-1)[0])
-    if epoch != done:
-        fail(prog, f"{out / io.CHECKPOINT}: its state is at epoch {epoch}, its header says {done}")
 
 
 def physics_worlds(config: dict, num_subgoals: int) -> int:
@@ -307,91 +267,6 @@ def make_env(config: dict, worlds: int | None = None, **overrides):
                                               worlds=worlds if impl == "warp" else 1)
     fields.update(overrides)
     return envs_mjx.make(config["task"], **fields)
-
-
-class StopAtEpochEnd:
-    """Turn the first SIGINT / SIGTERM into a request to stop at the end of the current epoch
-    (``asked`` becomes true), so a run cut short by ``timeout --signal=INT`` or Ctrl-C can save
-    a checkpoint and resume; a second signal interrupts at once, except during a checkpoint save,
-    which it lets finish first (an interrupted save loses the checkpoint: a 55-member GPU program
-    writes ≈ 13 GB). Handlers are restored on exit.
-
-    ``time_limit`` (seconds since ``start``, default: construction) asks the stop by itself
-    after the epoch whose successor would end past the limit, judged by the latest epoch's
-    duration and the latest checkpoint's save time (before the first save, the state's bytes at
-    ``SAVE_BYTES_PER_S``): a run given a device call's time ends on an epoch boundary with its
-    checkpoint saved instead of being killed mid-epoch or mid-save."""
-
-    SIGNALS = ("SIGINT", "SIGTERM")
-    SAVE_BYTES_PER_S = 5e8   # half an H200 machine's measured rate (3.57 GB in 3.8 s), twice this
-                             # 2-core CPU machine's (0.57 GB in 2.5 s: seconds, beside 100-s epochs)
-
-    def __init__(self, say=print, time_limit: float | None = None, start: float | None = None,
-                 clock=None, meta: dict | None = None):
-        import time
-
-        self.asked, self._say, self._old = False, say, {}
-        self.meta = meta or {}     # more of each checkpoint's header meta (the run's digest)
-        self._clock = clock or time.monotonic
-        self.time_limit = time_limit
-        self._start = self._mark = self._clock() if start is None else start
-        self._save_s, self._saving = 0.0, False
-
-    def _handle(self, signum, frame):
-        if self._saving:                   # the save runs on; the run stops after it
-            self.asked = True
-            self._say("stop asked: finishing the checkpoint save first")
-            return
-        if self.asked:
-            raise KeyboardInterrupt
-        self.asked = True
-        self._say("stop asked: finishing this epoch, then saving a checkpoint (again to abort)")
-
-    def end_epoch(self, out, state, epoch: int, epochs: int, every: int) -> bool:
-        """After ``epoch`` (1-based) of ``epochs``: save a checkpoint every ``every`` epochs, at
-        the last and when a stop was asked (``every`` 0: never); True when the run stops here."""
-        import jax
-
-        from mjxa2 import io
-
-        now = self._clock()
-        if self.time_limit and not self.asked and epoch < epochs:
-            last = now - self._mark
-            save = self._save_s or (every and sum(getattr(leaf, "nbytes", 0) for leaf in
-                                                  jax.tree.leaves(state)) / self.SAVE_BYTES_PER_S)
-            if now - self._start + last + 2 * save > self.time_limit:
-                self.asked = True
-                self._say(f"time limit {self.time_limit:g} s: another epoch (≈ {last:.0f} s) "
-                          f"would end past it")
-        if every and (epoch % every == 0 or epoch == epochs or self.asked):
-            self._saving = True
-            try:
-                io.save_checkpoint(out, state, {"epoch": epoch, **self.meta})
-            finally:
-                self._saving = False
-            self._save_s = self._clock() - now
-        self._mark = self._clock()
-        if self.asked:
-            self._say(f"stopped after epoch {epoch}" + (
-                f" (checkpoint {io.checkpoint_bytes(out) / 1e9:.2f} GB saved in "
-                f"{self._save_s:.1f} s); continue with --resume --out {out}" if every
-                else " (no checkpoint: --checkpoint-every 0)"))
-        return self.asked
-
-    def __enter__(self):
-        import signal
-
-        for name in self.SIGNALS:
-            sig = getattr(signal, name)
-            self._old[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def __exit__(self, *exc):
-        import signal
-
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
-        return False
 
 
 def use_compilation_cache(default: str = ".jax_cache") -> None:

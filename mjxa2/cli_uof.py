@@ -33,11 +33,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import sys
-import time
-from pathlib import Path
 
-from mjxa2 import cli
+from mjxa2 import cli, flags, runner
+from mjxa2.hac import HACConfig
+from mjxa2.uof import UOFConfig
 
 #: task → epochs of the authors' code (original-code-notes.md)
 THESIS_EPOCHS = {"uof_task1": 301, "uof_task2": 801, "uof_task3": 1001, "uof_task4": 1501,
@@ -47,7 +46,15 @@ TASKS = ("uof_task1", "uof_task2", "uof_task3", "uof_task4", "uof_pyramid", "uof
 VALID_TASKS = "1, 2, 3, 4, pyramid, rotation, rbs1, rbs2"
 GRID = ("demo", "ae", "sample", "trivial")
 SWITCHES = ("ae", "sample", "trivial")   # grid names whose values are 0 or 1
-_RESUMABLE = {"epochs", "checkpoint_every", "quiet", "resume", "out"}
+#: the UOFConfig fields a command line sets, and their options where not ``--kebab-name``
+RUN_FIELDS = ("cycles", "episodes", "batch_size", "buffer_capacity", "her_k", "test_episodes",
+              "sample_by", "low_her", "low_goal_terminal", "high_time_limit_terminal",
+              "act_with_targets")
+RUN_FLAGS = {"buffer_capacity": "--buffer", "low_goal_terminal": "--low-goal-bootstrap",
+             "high_time_limit_terminal": "--high-time-limit-bootstrap",
+             "act_with_targets": "--act-online"}
+#: the fields HAC records (it has neither option segments to sample by nor UOF's time rule)
+HAC_SKIPS = ("sample_by", "high_time_limit_terminal")
 
 
 def fail(message: str):
@@ -62,7 +69,7 @@ def task_name(arg: str) -> str | None:
 
 def build_parser(experiment: str = "uof"):
     p = cli.Parser(prog=f"train.py {experiment}", description=__doc__,
-                formatter_class=argparse.RawDescriptionHelpFormatter)
+                   formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="1", help="1 | 2 | 3 | 4 | pyramid | rotation (or uof_*)")
     p.add_argument("--mode", default="parallel", help="parallel | separate")
     p.add_argument("--high", default="universal",
@@ -76,55 +83,27 @@ def build_parser(experiment: str = "uof"):
                    help="UOF: give an option chosen where its goal already holds no low-level "
                         "replay row (Algorithm 2's \"while\"; the default gives its one step a "
                         "row, as the authors' code)")
-    p.add_argument("--sample-by", default="rows",
-                   help="UOF: low-level mini-batches uniform over option segments (rows) or "
-                        "over stored transitions (transitions: the authors' flat memory, which "
-                        "learnt place slower)")
     p.add_argument("--high-clip", default=None, metavar="V|T",
                    help="UOF: high-level targets clipped to [−V, 0] (default 50, the authors'; "
                         "T: the training episode length)")
     p.add_argument("--low-clip", default="T", metavar="V|T",
                    help="low-level targets clipped to [−V, 0] (default T, the training episode "
                         "length, the authors')")
-    p.add_argument("--high-time-limit-bootstrap", action="store_true",
-                   help="UOF: bootstrap the high-level target at the training episode's last "
-                        "step too (the default treats the time limit as terminal, the authors')")
-    p.add_argument("--low-goal-bootstrap", action="store_true",
-                   help="bootstrap the low-level target where its goal is reached too (the "
-                        "default ends it there, the authors')")
-    p.add_argument("--low-her", default="truncated",
-                   help="low-level hindsight goals: truncated (copies of the option segment cut "
-                        "at the relabelled step, the authors') | future (within the segment)")
-    p.add_argument("--act-online", action="store_true",
-                   help="act with the online networks (the default acts with the target "
-                        "networks, the authors')")
     p.add_argument("--tau-s", type=float, default=0.3, help="success-rate Polyak rate τ_S ∈ (0, 1]")
-    p.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
-                   help="sweep demo (η), ae (1/0), sample (1/0: --final-goal-only) or trivial "
-                        "(1/0: --no-trivial-segments) in one program")
-    p.add_argument("--also", action="append", default=[], metavar='"NAME=V1,V2 [NAME=...]"',
-                   help="more grid points in the same program, a Cartesian block of its own "
-                        "(repeatable), e.g. --grid demo=0,0.25,0.5,0.75,1 --also ae=0")
-    p.add_argument("--seeds", type=int, default=3, help="seeds, run as one program")
-    p.add_argument("--seed-start", type=int, default=0, help="first seed")
     p.add_argument("--epochs", type=int, default=None, help="epochs (default: the authors')")
     p.add_argument("--pretrain-epochs", type=int, default=300,
                    help="separate mode: epochs of option pre-training")
-    p.add_argument("--cycles", type=int, default=50, help="cycles per epoch")
-    p.add_argument("--episodes", type=int, default=16, help="episodes per cycle")
-    p.add_argument("--updates", type=int, default=40, help="gradient steps per cycle and level")
-    p.add_argument("--buffer", type=float, default=1e6, help="replay capacity per level")
-    p.add_argument("--test-episodes", type=int, default=30, help="test episodes per kind")
-    p.add_argument("--out", default=None, help="run directory (default runs/uof-<task>-<mode>-<time>)")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out")
-    p.add_argument("--checkpoint-every", type=int, default=1, help="epochs between checkpoints")
-    p.add_argument("--time-limit", type=float, default=0, metavar="SECONDS",
-                   help="stop (checkpoint saved) after the last epoch that ends within SECONDS "
-                        "of the start (0: no limit)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    cli.add_physics_options(p)
+    p.add_argument("--updates", type=int, default=flags.default(UOFConfig, "low_updates"),
+                   help="gradient steps per cycle and level")
+    group = p.add_argument_group("schedule and replay (uof.UOFConfig)")
+    flags.add_fields(group, UOFConfig, RUN_FIELDS, RUN_FLAGS)
     if experiment == "hac":
-        p.add_argument("--horizon", type=int, default=10, help="H: low-level steps per subgoal")
+        flags.add_fields(group, HACConfig, ("horizon",))
+    cli.add_members_options(p, "demo (η), ae (1/0), sample (1/0: --final-goal-only) or trivial "
+                               "(1/0: --no-trivial-segments)",
+                            "--grid demo=0,0.25,0.5,0.75,1 --also ae=0")
+    cli.add_run_options(p, "runs/uof-<task>-<mode>-<time>", "default 0")
+    cli.add_physics_options(p)
     return p
 
 
@@ -178,24 +157,13 @@ def validate(args, experiment: str = "uof") -> dict:
         fail(f"--demo must lie in [0, 1], got {args.demo}")
     if not 0 < args.tau_s <= 1:
         fail(f"--tau-s must lie in (0, 1], got {args.tau_s}")
-    for name, value, low in (("--seeds", args.seeds, 1), ("--cycles", args.cycles, 1),
-                             ("--episodes", args.episodes, 1), ("--updates", args.updates, 0),
-                             ("--test-episodes", args.test_episodes, 1),
-                             ("--pretrain-epochs", args.pretrain_epochs, 1),
-                             ("--checkpoint-every", args.checkpoint_every, 0),
-                             ("--seed-start", args.seed_start, 0)):
-        if value < low:
-            fail(f"{name} must be >= {low}, got {value}")
-    if args.time_limit < 0:
-        fail(f"--time-limit must be >= 0 seconds, got {args.time_limit:g}")
-    if args.epochs is not None and args.epochs < 1:
-        fail(f"--epochs must be >= 1, got {args.epochs}")
-    if args.buffer < 1:
-        fail(f"--buffer must be >= 1, got {args.buffer:g}")
-    grid = _grid(args.grid)
-    if any(not block.split() for block in args.also):
-        fail('--also takes a quoted block "NAME=V1,V2 [NAME=...]", got an empty one')
-    also = [_grid(block.split()) for block in args.also]
+    cli.check_least(f"train.py {experiment}", args,
+                    {"cycles": 1, "episodes": 1, "updates": 0, "test_episodes": 1,
+                     "pretrain_epochs": 1, "batch_size": 1, "her_k": 0})
+    cli.check_run_options(f"train.py {experiment}", args)
+    if args.buffer_capacity < 1:
+        fail(f"--buffer must be >= 1, got {args.buffer_capacity:g}")
+    grid, also = cli.members_grids(f"train.py {experiment}", args, _grid)
     if experiment == "hac":
         if args.mode != "parallel" or args.high != "universal":
             fail("hac trains both of its levels together: no --mode separate / --high separated")
@@ -203,7 +171,7 @@ def validate(args, experiment: str = "uof") -> dict:
             fail("hac has no adaptive exploration to switch (constant ε-Gaussian); drop ae")
         if args.horizon < 1:
             fail(f"--horizon must be >= 1, got {args.horizon}")
-        if args.high_clip is not None or args.high_time_limit_bootstrap:
+        if args.high_clip is not None or not args.high_time_limit_terminal:
             fail("hac's high level has its own clip −⌈T/H⌉ and bootstrap; drop --high-clip / "
                  "--high-time-limit-bootstrap")
         if (any("sample" in b or "trivial" in b for b in (grid, *also)) or args.final_goal_only
@@ -219,9 +187,9 @@ def validate(args, experiment: str = "uof") -> dict:
     T = envs_mjx.make(task).episode_length
     rows, what = ((3, "3 × --episodes × episode length") if experiment == "hac"
                   else (1, "--episodes × episode length"))
-    if int(args.buffer) < rows * args.episodes * T:
+    if args.buffer_capacity < rows * args.episodes * T:
         fail(f"--buffer must hold one cycle's transitions: >= {what} = "
-             f"{rows * args.episodes * T}, got {args.buffer:g}")
+             f"{rows * args.episodes * T}, got {args.buffer_capacity:g}")
     from mjxa2 import sweep
     base = {"demo": args.demo, "ae": 0.0 if args.no_ae else 1.0}
     if experiment == "uof":
@@ -231,21 +199,15 @@ def validate(args, experiment: str = "uof") -> dict:
                for m in sweep.members(list(range(args.seed_start, args.seed_start + args.seeds)),
                                          grid, base, also)]
     extra = {"horizon": args.horizon} if experiment == "hac" else {"high_clip": high_clip}
-    rules = {"low_her": args.low_her, "low_goal_terminal": not args.low_goal_bootstrap,
-             "act_with_targets": not args.act_online}
-    if experiment == "uof":
-        rules["high_time_limit_terminal"] = not args.high_time_limit_bootstrap
+    run = flags.values(args, UOFConfig, [f for f in RUN_FIELDS
+                                         if experiment == "uof" or f not in HAC_SKIPS])
     return {"experiment": experiment, "task": task, "mode": args.mode, "high": args.high,
             **extra, "low_clip": low_clip, "epochs": epochs,
             "pretrain_epochs": args.pretrain_epochs if args.mode == "separate" else None,
             "tau_s": args.tau_s, "grid": grid, **({"also": also} if also else {}),
             "members": members,
-            "run": {"cycles": args.cycles, "episodes": args.episodes,
-                    "low_updates": args.updates, "high_updates": args.updates,
-                    "batch_size": 128, "buffer_capacity": int(args.buffer), "her_k": 4,
-                    "test_episodes": args.test_episodes,
-                    "separated": args.high == "separated",
-                    **({"sample_by": args.sample_by} if experiment == "uof" else {}), **rules},
+            "run": {**run, "low_updates": args.updates, "high_updates": args.updates,
+                    "separated": args.high == "separated"},
             "checkpoint_every": args.checkpoint_every,
             **({"physics": physics} if physics else {})}
 
@@ -323,7 +285,7 @@ def program(config: dict):
     for each run (its config less the resumable keys): a ``--resume`` in the same process, as
     the tests' stop-and-resume, reuses the traced epoch instead of tracing it again."""
     from mjxa2 import io
-    key = json.dumps(io.to_jsonable({k: v for k, v in config.items() if k not in _RESUMABLE}),
+    key = json.dumps(io.to_jsonable({k: v for k, v in config.items() if k not in runner.RESUMABLE}),
                      sort_keys=True)
     if key not in _PROGRAMS:
         env = cli.make_env(config)
@@ -333,81 +295,58 @@ def program(config: dict):
     return _PROGRAMS[key]
 
 
-def main(argv=None, experiment: str = "uof") -> int:
-    started = time.monotonic()   # --time-limit counts from here
-    args = build_parser(experiment).parse_args(argv)
-    config = validate(args, experiment)
-    from mjxa2 import io
-    if args.out is None:
-        if args.resume:
-            fail("--resume needs --out RUN_DIR")
-        out = Path("runs") / f"{experiment}-{config['task']}-{config['mode']}-{time.strftime('%Y%m%d-%H%M%S')}"
-    else:
-        out = Path(args.out)
-        cli.check_out(f"train.py {experiment}", out)
-        if args.resume:
-            cli.check_resumed_config(f"train.py {experiment}", out, config, args.physics_impl,
-                                     _RESUMABLE | {"env", "versions"})
-        elif out.exists() and any(out.iterdir()):
-            fail(f"{out} already holds a run; choose another --out or pass --resume")
-
-    cli.use_compilation_cache()
+def program_of(config: dict, out) -> runner.Program:
+    """The runner's :class:`~mjxa2.runner.Program` of a UOF / HAC run: its members' ``init``,
+    the epoch (in ``separate`` mode the high level learns from epoch ``pretrain_epochs`` on)
+    and the epoch's report."""
     import jax
     import numpy as np
-    from tqdm import tqdm
 
     env, task, init, train_epoch = program(config)
     config["env"] = dataclasses.asdict(env.config)
-    config["versions"] = {"jax": jax.__version__, "device": str(jax.devices()[0].device_kind)}
-    start = 0
-    if args.resume:   # every file checked and the state read before anything is compiled
-        shapes = template(config, env)
-        start, nothing = cli.check_resume(f"train.py {experiment}", out, config, shapes,
-                                          config["epochs"])
-        if nothing:
-            print(f"{out} has finished its {start} epochs: nothing to do (the run is left as "
-                  "it is; give more --epochs to continue)")
-            return 0
-    n = len(config["members"])
-    print(f"mjxa2 {experiment}: {config['task']} ({task.num_options} subtasks), {config['mode']}, "
-          f"{n} member(s), {config['epochs']} epochs → {out}")
-    print("config:", {k: v for k, v in config.items() if k != "members"})
-
-    if args.resume:
-        state = io.load_checkpoint(out, shapes)
-        cli.check_state_epoch(f"train.py {experiment}", out, state, start)
-        io.truncate_metrics(out, start)
-        print(f"resumed from epoch {start}")
-    else:
-        keys = jax.vmap(jax.random.PRNGKey)(np.array([m["seed"] for m in config["members"]]))
-        state = init(keys, member_params(config, 0))
-    io.save_config(out, config)
     pre = config["pretrain_epochs"]
-    t0 = time.time()
-    bar = tqdm(range(start, config["epochs"]), initial=start, total=config["epochs"],
-               desc="epochs", disable=args.quiet, dynamic_ncols=True)
-    stop = cli.StopAtEpochEnd(say=tqdm.write, time_limit=args.time_limit, start=started,
-                              meta={"run": io.run_digest(config)})
-    with stop:
-        for epoch in bar:
-            if pre is not None and epoch >= pre:
-                state = state.replace(hp=member_params(config, 1))
-            state, m = train_epoch(state)
-            m = jax.device_get(m)
-            row = {"epoch": epoch + 1, "env_steps": int(np.mean(m["env_steps"])),
-                   "wall_s": round(time.time() - t0, 2), **{k: v for k, v in m.items() if k != "env_steps"}}
-            io.append_metrics(out, row)
-            line = (f"epoch {epoch + 1:4d}  high-level success {np.mean(m['success']):.3f}  "
-                    f"low-level (demo chain) {np.mean(m['low_success']):.3f}")
-            if "success_all_goals" in m:
-                line += (f"  every goal {np.mean(m['success_all_goals']):.3f} "
-                         f"(demo {np.mean(m['low_success_all_goals']):.3f})")
-            if "subtask_success" in m:
-                line += f"  subtasks {' '.join(f'{x:.2f}' for x in np.mean(m['subtask_success'], 0))}"
-            if "first_choice" in m:
-                line += f"  first choice {' '.join(f'{x:.2f}' for x in np.mean(m['first_choice'], 0))}"
-            tqdm.write(line)
-            if stop.end_epoch(out, state, epoch + 1, config["epochs"], config["checkpoint_every"]):
-                break
-    bar.close()
-    return 0
+
+    def epoch(state, i):
+        if pre is not None and i >= pre:
+            state = state.replace(hp=member_params(config, 1))
+        return runner.on_host(train_epoch)(state, i)
+
+    def fresh():
+        keys = jax.vmap(jax.random.PRNGKey)(np.array([m["seed"] for m in config["members"]]))
+        return init(keys, member_params(config, 0))
+
+    title = (f"mjxa2 {config['experiment']}: {config['task']} ({task.num_options} subtasks), "
+             f"{config['mode']}, {len(config['members'])} member(s)")
+    return runner.Program(init=fresh, template=lambda: template(config, env), epoch=epoch,
+                          report=report, title=title)
+
+
+def report(epoch: int, m: dict) -> list[str]:
+    """The line printed after ``epoch`` (0-based): both levels' test success, per subtask."""
+    import numpy as np
+
+    line = (f"epoch {epoch + 1:4d}  high-level success {np.mean(m['success']):.3f}  "
+            f"low-level (demo chain) {np.mean(m['low_success']):.3f}")
+    if "success_all_goals" in m:
+        line += (f"  every goal {np.mean(m['success_all_goals']):.3f} "
+                 f"(demo {np.mean(m['low_success_all_goals']):.3f})")
+    if "subtask_success" in m:
+        line += f"  subtasks {' '.join(f'{x:.2f}' for x in np.mean(m['subtask_success'], 0))}"
+    if "first_choice" in m:
+        line += f"  first choice {' '.join(f'{x:.2f}' for x in np.mean(m['first_choice'], 0))}"
+    return [line]
+
+
+def system(experiment: str) -> runner.System:
+    """The runner's :class:`~mjxa2.runner.System` of ``train.py uof`` / ``hac``."""
+    return runner.System(prog=f"train.py {experiment}", build=program_of,
+                         stem=lambda c: f"{experiment}-{c['task']}-{c['mode']}")
+
+
+def main(argv=None, experiment: str = "uof") -> int:
+    import time
+
+    started = time.monotonic()   # --time-limit counts from here
+    args = build_parser(experiment).parse_args(argv)
+    config = validate(args, experiment)
+    return runner.train(system(experiment), config, args, args.time_limit or 0.0, started)

@@ -252,7 +252,7 @@ def test_time_limit_stops_before_an_epoch_that_would_overrun_it(tmp_path):
     """--time-limit: stop (and checkpoint) after the last epoch whose successor, judged by the
     latest epoch's duration and checkpoint save time, would end past the limit. The default job
     (default task and epochs) has a limit of its own, that any --time-limit replaces."""
-    from mjxa2 import cli, io
+    from mjxa2 import io, runner
 
     limit = lambda argv: train.time_limit(train.build_parser().parse_args(argv))
     assert limit([]) == limit(["--resume"]) == train.DEFAULT_JOB_TIME_LIMIT < 600
@@ -261,7 +261,7 @@ def test_time_limit_stops_before_an_epoch_that_would_overrun_it(tmp_path):
 
     now = [0.0]
     said = []
-    stop = cli.StopAtEpochEnd(say=said.append, time_limit=10.0, clock=lambda: now[0])
+    stop = runner.StopAtEpochEnd(say=said.append, time_limit=10.0, clock=lambda: now[0])
     state = {"w": np.arange(3.0)}
     ends = []
     for epoch in range(1, 6):
@@ -274,7 +274,7 @@ def test_time_limit_stops_before_an_epoch_that_would_overrun_it(tmp_path):
     assert not io.has_checkpoint(tmp_path)            # every 0: no checkpoint, said so
     assert "no checkpoint" in said[-1]
     now[0] = 0.0
-    stop = cli.StopAtEpochEnd(say=said.append, time_limit=10.0, clock=lambda: now[0])
+    stop = runner.StopAtEpochEnd(say=said.append, time_limit=10.0, clock=lambda: now[0])
     for epoch in range(1, 6):
         now[0] += 3.0
         if stop.end_epoch(tmp_path, state, epoch, 5, every=5):
@@ -283,7 +283,7 @@ def test_time_limit_stops_before_an_epoch_that_would_overrun_it(tmp_path):
     # before its first save a run keeps room for one, reckoned from the state's bytes: at 24
     # bytes/s the 24-byte state takes ≈ 1 s, so epoch 2 (6 s) + 3 s + 2 × 1 s > 10 s stops it
     now[0] = 0.0
-    stop = cli.StopAtEpochEnd(say=said.append, time_limit=10.0, clock=lambda: now[0])
+    stop = runner.StopAtEpochEnd(say=said.append, time_limit=10.0, clock=lambda: now[0])
     stop.SAVE_BYTES_PER_S = 24.0
     for epoch in range(1, 6):
         now[0] += 3.0
@@ -291,7 +291,7 @@ def test_time_limit_stops_before_an_epoch_that_would_overrun_it(tmp_path):
             break
     assert epoch == 2
     # no limit: the last epoch ends the loop, nothing is asked
-    stop = cli.StopAtEpochEnd(say=said.append, clock=lambda: 1e9)
+    stop = runner.StopAtEpochEnd(say=said.append, clock=lambda: 1e9)
     assert not stop.end_epoch(tmp_path, state, 1, 2, every=0)
 
 
@@ -325,10 +325,10 @@ def test_a_signal_during_a_checkpoint_save_lets_the_save_finish(tmp_path, monkey
     """A stop signal that arrives while a checkpoint is being written (the backstop SIGINT of a
     device call) no longer aborts the save: the checkpoint lands and the run stops after it; a
     second signal outside a save still interrupts at once."""
-    from mjxa2 import cli, io
+    from mjxa2 import io, runner
 
     said = []
-    stop = cli.StopAtEpochEnd(say=said.append, clock=lambda: 0.0)
+    stop = runner.StopAtEpochEnd(say=said.append, clock=lambda: 0.0)
     stop._handle(None, None)                      # the first signal: stop at the epoch's end
     real_save = io.save_checkpoint
 

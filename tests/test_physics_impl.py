@@ -18,7 +18,7 @@ from mujoco import mjx
 import envs_mjx
 from envs_mjx import scene
 from envs_mjx.core import where_batch
-from mjxa2 import cli
+from mjxa2 import cli, runner
 
 ROOT = Path(__file__).resolve().parents[1]
 GRIPPER_TASKS = ("chest_push", "chest_pick_and_place", "block_stack", "uof_task1")
@@ -72,13 +72,13 @@ def test_resume_keeps_the_recorded_physics():
     def new():
         return {"task": "chest_push", "physics": {"substeps": None, "solver": None,
                                                   "impl": "warp"}}
-    assert "physics" not in cli.keep_recorded_impl(new(), {"task": "chest_push"}, "auto")
+    assert "physics" not in runner.keep_recorded_impl(new(), {"task": "chest_push"}, "auto")
     old = {"physics": {"substeps": 6, "solver": [2, 4], "impl": "warp"}}
-    got = cli.keep_recorded_impl({"task": "chest_push", "physics": {
+    got = runner.keep_recorded_impl({"task": "chest_push", "physics": {
         "substeps": 6, "solver": [2, 4], "impl": "jax"}}, old, "auto")
     assert got["physics"]["impl"] == "warp"
     # an explicit choice is compared as given
-    assert cli.keep_recorded_impl(new(), {"task": "chest_push"}, "warp") == new()
+    assert runner.keep_recorded_impl(new(), {"task": "chest_push"}, "warp") == new()
 
 
 def test_make_env_sizes_warp_data_for_the_run():
@@ -118,9 +118,9 @@ def test_warp_overflow_is_detected_and_faults_the_world():
 def test_resume_refuses_an_agent_trained_under_other_settings(capsys):
     recorded = {"hidden": [64, 128, 64], "normalize": True}
     with pytest.raises(SystemExit) as e:
-        cli.check_agent_config("train.py", Path("run"), recorded,
+        runner.check_agent_config("train.py", Path("run"), recorded,
                                {"hidden": (64, 128, 64), "normalize": False, "init": "orthogonal"})
     err = capsys.readouterr().err
     assert e.value.code == 2 and err.count("\n") == 1 and "differs in: init, normalize" in err
-    cli.check_agent_config("train.py", Path("run"), recorded,
+    runner.check_agent_config("train.py", Path("run"), recorded,
                            {"hidden": (64, 128, 64), "normalize": True})   # the same: no exit

@@ -1,0 +1,89 @@
+"""Command-line options made from a config dataclass: one option per field, named
+``--kebab-name``, with the field's type and default and the field's docstring as its help, so
+that a default lives in the dataclass alone."""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import re
+import textwrap
+
+
+def whole(text: str) -> int:
+    """An integer, also written as a float (``1e6``)."""
+    try:
+        return int(text)
+    except ValueError:
+        value = float(text)
+        if not value.is_integer():
+            raise
+        return int(value)
+
+
+whole.__name__ = "int"          # argparse's message: "invalid int value"
+
+_TYPES = {"int": whole, "float": float, "str": str}
+
+
+def field_docs(cls) -> dict[str, str]:
+    """The docstring below each field of dataclass ``cls`` and its bases, on one line, reST
+    roles and literals reduced to their text."""
+    docs = {}
+    for klass in reversed(cls.__mro__):
+        if not dataclasses.is_dataclass(klass):
+            continue
+        try:
+            body = ast.parse(textwrap.dedent(inspect.getsource(klass))).body[0].body
+        except (OSError, TypeError):
+            continue
+        for field, doc in zip(body, body[1:]):
+            if (isinstance(field, ast.AnnAssign) and isinstance(field.target, ast.Name)
+                    and isinstance(doc, ast.Expr) and isinstance(doc.value, ast.Constant)
+                    and isinstance(doc.value.value, str)):
+                text = re.sub(r":\w+:`~?([^`]*)`", r"\1", " ".join(doc.value.value.split()))
+                docs[field.target.id] = text.replace("``", "")
+    return docs
+
+
+def flag_name(field: str, default, flags: dict) -> str:
+    """The option of ``field``: ``flags[field]``, else ``--field-name`` (a switch whose default
+    is True: ``--no-field-name``)."""
+    if field in flags:
+        return flags[field]
+    return "--" + ("no-" if default is True else "") + field.replace("_", "-")
+
+
+def add_fields(p: argparse.ArgumentParser, cls, names, flags: dict | None = None) -> None:
+    """One option of ``p`` per field of dataclass ``cls`` in ``names``, its value in
+    ``args.<field>``: ``--kebab-name`` (``flags``: field → another option name), typed and
+    defaulted as the field, helped by its docstring. A bool field is a switch that flips its
+    default."""
+    flags, docs = flags or {}, field_docs(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for name in names:
+        f = fields[name]
+        flag = flag_name(name, f.default, flags)
+        doc = docs.get(name, name.replace("_", " ")).replace("%", "%%")
+        kind = f.type if isinstance(f.type, str) else f.type.__name__
+        if kind == "bool":
+            p.add_argument(flag, dest=name, default=f.default,
+                           action="store_false" if f.default else "store_true",
+                           help=f"sets {name} to False; {name}: {doc}" if f.default else doc)
+        else:
+            p.add_argument(flag, dest=name, type=_TYPES[kind], default=f.default,
+                           metavar=flag.lstrip("-").replace("-", "_").upper(),
+                           help=f"{doc} (default {f.default})")
+
+
+def values(args, cls, names) -> dict:
+    """The fields of ``cls`` in ``names`` as ``args`` holds them (see :func:`add_fields`)."""
+    fields = {f.name for f in dataclasses.fields(cls)}
+    return {name: getattr(args, name) for name in names if name in fields}
+
+
+def default(cls, name: str):
+    """Field ``name``'s default in dataclass ``cls``."""
+    return next(f.default for f in dataclasses.fields(cls) if f.name == name)
