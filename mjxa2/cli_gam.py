@@ -43,7 +43,7 @@ import sys
 import time
 from pathlib import Path
 
-from mjxa2 import cli
+from mjxa2 import cli, runner
 
 HOOKS = ("2C", "3C", "4C", "3C+", "3S")         # envs_mjx.hooks.TASKS (tested to agree)
 STAGES = ("data", "policy", "gap", "filter")
@@ -165,7 +165,7 @@ def validate(args) -> dict:
             fail(f"{name} must be positive layer sizes like 64,64, got {text!r}")
         hidden[name] = h
     out = Path(args.out)
-    cli.check_out("train.py gam", out)
+    runner.check_out("train.py gam", out)
     stages = STAGES if args.stage == "all" else (args.stage,)
     if args.data is not None:
         data = Path(args.data)
@@ -375,16 +375,23 @@ def stage_policy(out: Path, config: dict, log) -> dict:
     t0 -= wall0
     ts = jax.device_put(ts, jax.devices()[0])
     run = jax.jit(jax.vmap(epoch, in_axes=(0, None)))     # long-running: always optimised
-    for e in range(done, n_epochs):
+
+    def one_epoch(ts, e):
         ts, m = run(ts, grasps)
         m = {k: np.asarray(v).mean(axis=-1) for k, v in jax.device_get(m).items()}
-        row = {"epoch": e + 1, "env_steps": np.asarray(ts.env_steps),
-               "wall_s": round(time.time() - t0, 2), **m}
-        io.append_metrics(out, row, POLICY_METRICS)
-        log(f"policy epoch {e + 1}/{n_epochs}: env steps {int(np.mean(ts.env_steps))}, "
-            f"separated {np.mean(m['separated']):.3f}, dropped {np.mean(m['dropped']):.3f}, "
-            f"return {np.mean(m['return']):.2f}")
-        save_partial(out, options, e + 1, ts, time.time() - t0)
+        return ts, {"env_steps": np.asarray(ts.env_steps), **m}
+
+    def report(e, m):
+        return [f"policy epoch {e + 1}/{n_epochs}: env steps {int(np.mean(m['env_steps']))}, "
+                f"separated {np.mean(m['separated']):.3f}, dropped {np.mean(m['dropped']):.3f}, "
+                f"return {np.mean(m['return']):.2f}"]
+
+    ts, stopped = runner.run_epochs(
+        out, ts, done, n_epochs, one_epoch, report, progress=False, say=log, wall0=wall0,
+        meta={"options": io.to_jsonable(options)}, metrics=POLICY_METRICS, checkpoint=PARTIAL,
+        again="the same command (the policy stage resumes)")
+    if stopped:
+        return None
     last = io.load_metrics(out, POLICY_METRICS)[-1]       # the final epoch's metrics
     m = {k: np.asarray(v) for k, v in last.items() if k not in ("epoch", "env_steps", "wall_s")}
     result = {"actions": pcfg["actions"], "trained": True, "epochs": n_epochs,
@@ -401,11 +408,11 @@ def stage_policy(out: Path, config: dict, log) -> dict:
 def save_partial(out: Path, options: dict, epochs: int, ts, wall_s: float) -> None:
     """The policy stage's whole training state (networks, optimiser, buffer, RNG) after
     ``epochs`` epochs, with the options it was trained under (policy options, seed) in its
-    header: :func:`mjxa2.io.save_checkpoint`, atomic, so a run killed at any moment (a GPU
-    call's limit) resumes from its last epoch."""
+    header (as :func:`mjxa2.runner.run_epochs` writes it): :func:`mjxa2.io.save_checkpoint`,
+    atomic, so a run killed at any moment (a GPU call's limit) resumes from its last epoch."""
     from mjxa2 import io
-    io.save_checkpoint(out, ts, {"epochs": epochs, "wall_s": round(wall_s, 2),
-                                 "options": options}, PARTIAL)
+    io.save_checkpoint(out, ts, {"epoch": epochs, "wall_s": round(wall_s, 2),
+                                 "options": io.to_jsonable(options)}, PARTIAL)
 
 
 def load_partial(out: Path, options: dict, template):
@@ -419,7 +426,7 @@ def load_partial(out: Path, options: dict, template):
     meta = io.check_checkpoint(out, template, PARTIAL)
     if meta.get("options") != json.loads(json.dumps(io.to_jsonable(options))):
         return 0, template, 0.0
-    done = meta.get("epochs")
+    done = meta.get("epoch")
     if type(done) is not int or done < 1:
         raise io.RunFileError(f"{out / PARTIAL}: its header has no epoch count")
     io.check_epochs(out, io.load_metrics(out, POLICY_METRICS), done, POLICY_METRICS)
@@ -626,6 +633,9 @@ def main(argv=None) -> int:
         t = time.time()
         _save_config(out, config, stage)
         result = run[stage](out, config, log)
+        if result is None:                  # stopped at an epoch's end, its state saved
+            print(f"stage {stage} stopped; the same command resumes it", flush=True)
+            return 0
         if stage == "data":
             _update_json(out / METRICS, "data", result)
         print(f"stage {stage} done in {time.time() - t:.1f} s: "

@@ -142,13 +142,15 @@ def train(system: System, config: dict, args, time_limit: float = 0.0,
 def run_epochs(out: Path, state, start: int, epochs: int, epoch, report, *, every: int = 1,
                progress: bool = True, say=None, time_limit: float = 0.0,
                started: float | None = None, meta: dict | None = None, wall0: float = 0.0,
-               metrics: str | None = None, checkpoint: str | None = None):
+               metrics: str | None = None, checkpoint: str | None = None,
+               again: str | None = None):
     """Epochs ``start + 1 … epochs`` of ``epoch(state, i) → (state, metrics)``: each appends its
     row (``epoch``, ``env_steps``, ``wall_s`` — seconds since this call, plus ``wall0`` — and the
     rest of its metrics) to ``out/metrics``, prints ``report(i, metrics)`` and ends at
     :meth:`StopAtEpochEnd.end_epoch` (a checkpoint ``out/checkpoint`` every ``every`` epochs, at
     the last and on a stop; ``meta`` goes into its header). ``say``: the printer (default
-    ``tqdm.write`` under the progress bar). Returns ``(state, stopped early)``."""
+    ``tqdm.write`` under the progress bar); ``again``: how to go on after a stop. Returns
+    ``(state, stopped early)``."""
     from tqdm import tqdm
 
     from mjxa2 import io
@@ -159,7 +161,7 @@ def run_epochs(out: Path, state, start: int, epochs: int, epoch, report, *, ever
     bar = tqdm(range(start, epochs), initial=start, total=epochs, desc="epochs",
                disable=not progress, dynamic_ncols=True)
     stop = StopAtEpochEnd(say=say, time_limit=time_limit, start=started, meta=meta,
-                          name=checkpoint)
+                          name=checkpoint, again=again)
     with stop:
         for i in bar:
             state, m = epoch(state, i)
@@ -302,8 +304,10 @@ class StopAtEpochEnd:
                              # 2-core CPU machine's (0.57 GB in 2.5 s: seconds, beside 100-s epochs)
 
     def __init__(self, say=print, time_limit: float | None = None, start: float | None = None,
-                 clock=None, meta: dict | None = None, name: str | None = None):
+                 clock=None, meta: dict | None = None, name: str | None = None,
+                 again: str | None = None):
         self.asked, self._say, self._old = False, say, {}
+        self.again = again         # how to go on after a stop (default: --resume --out OUT)
         self.meta = meta or {}     # more of each checkpoint's header meta (the run's digest)
         self.name = name           # the checkpoint's file name (default io.CHECKPOINT)
         self._clock = clock or time.monotonic
@@ -349,7 +353,8 @@ class StopAtEpochEnd:
         if self.asked:
             self._say(f"stopped after epoch {epoch}" + (
                 f" (checkpoint {io.checkpoint_bytes(out, name) / 1e9:.2f} GB saved in "
-                f"{self._save_s:.1f} s); continue with --resume --out {out}" if every
+                f"{self._save_s:.1f} s); continue with {self.again or f'--resume --out {out}'}"
+                if every
                 else " (no checkpoint: --checkpoint-every 0)"))
         return self.asked
 
