@@ -5,7 +5,7 @@
 
 import sys
 
-from mjxa2.cli import main
+from mjxa2.cli import EXPERIMENTS, main  # noqa: F401
 from mjxa2.cli_a2 import (DEFAULT_JOB_TIME_LIMIT, build_parser, make_env,  # noqa: F401
                           time_limit, validate)
 
