@@ -33,6 +33,17 @@ def timed_epochs(env, agent, cfg: loop.RunConfig, seeds: int, epochs: int = 1) -
             "env_steps": int(np.sum(ts.env_steps)) - steps0}
 
 
+def best_of(fn, args, reps: int = 3) -> float:
+    """Seconds of the fastest of ``reps`` calls of ``fn(*args)`` after a first (compiling) one."""
+    jax.block_until_ready(fn(*args))
+    best = np.inf
+    for _ in range(reps):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
 def card_name() -> str:
     """The accelerator's name for result files (``cpu`` off the GPU)."""
     dev = jax.devices()[0]

@@ -23,31 +23,19 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
 import envs_mjx  # noqa: E402
-from bench.common import commit, with_impl  # noqa: E402
+from bench.common import best_of, commit, with_impl  # noqa: E402
 from envs_mjx.gripper import scene  # noqa: E402
 
 MJX_TASKS = ("block_stack", "chest_push", "chest_pick_and_place")
-
-
-def _best(fn, args, reps=3) -> float:
-    jax.block_until_ready(fn(*args))
-    best = np.inf
-    for _ in range(reps):
-        t = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t)
-    return best
 
 
 def measure(env, n: int, steps: int) -> dict:
@@ -78,8 +66,8 @@ def measure(env, n: int, steps: int) -> dict:
         d, q = jax.lax.scan(control, d, acts)
         return q.sum(), jnp.sum(jax.vmap(env.data_overflow)(d))
 
-    t_env = _best(run_env, (states, actions))
-    t_raw = _best(run_raw, (states.pipeline_state, actions))
+    t_env = best_of(run_env, (states, actions))
+    t_raw = best_of(run_raw, (states.pipeline_state, actions))
     over_env = int(run_env(states, actions)[1])
     over_raw = int(run_raw(states.pipeline_state, actions)[1])
     env_rate, raw_rate = n * steps / t_env, n * steps / t_raw

@@ -44,24 +44,13 @@ import numpy as np  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
 import envs_mjx  # noqa: E402
-from bench.common import card_name, commit, with_impl  # noqa: E402
+from bench.common import best_of, card_name, commit, with_impl  # noqa: E402
 from envs_mjx.gripper import scene  # noqa: E402
 from mjxa2.a2 import demos as a2, loop, sweep  # noqa: E402
 from mjxa2 import agents  # noqa: E402
 from mjxa2.cli import common as cli  # noqa: E402
 
 TASKS = ("block_stack", "chest_push", "chest_pick_and_place")
-
-
-def best_of(fn, args, reps=3) -> float:
-    """Seconds of the fastest of ``reps`` calls after a compiling one."""
-    jax.block_until_ready(fn(*args))
-    best = np.inf
-    for _ in range(reps):
-        t = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t)
-    return best
 
 
 def programs(env, agent, cfg: loop.RunConfig, seeds: int):
