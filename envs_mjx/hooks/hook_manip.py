@@ -54,6 +54,9 @@ Choices and deviations:
 * **Stability test** (6.4.1, used to keep recorded grasps): each of the 12 CM actions once, each
   from the grasp state (12 independent short rollouts, vmapped); the grasp is kept when the hook
   is held after every one. The thesis does not say whether they ran in sequence.
+* **Physics** (MJX-JAX or MuJoCo Warp: the scene's ``impl``): the contact reads go through
+  :meth:`envs_mjx.hooks.hook_scene.HookScene.contacts` (this world's contacts of MuJoCo Warp's
+  shared pool), a stability rollout whose physics overflowed counts as not held.
 """
 
 from __future__ import annotations
@@ -234,11 +237,11 @@ class HookManip:
 
     def held(self, data: mjx.Data, hook: jax.Array) -> jax.Array:
         """Both fingers touch the grasped hook (a contact closer than ``contact_tol``)."""
-        c = data._impl.contact
+        geom1, geom2, dist = self.scene.contacts(data)
         on_hook = lambda g: self.geom_body[g] == self.hook_body[hook]
-        near = c.dist < self.cfg.contact_tol
-        touch = lambda f: jnp.any(near & (((c.geom1 == f) & on_hook(c.geom2))
-                                          | ((c.geom2 == f) & on_hook(c.geom1))))
+        near = dist < self.cfg.contact_tol
+        touch = lambda f: jnp.any(near & (((geom1 == f) & on_hook(geom2))
+                                          | ((geom2 == f) & on_hook(geom1))))
         return touch(self.finger_geoms[0]) & touch(self.finger_geoms[1])
 
     def outside(self, data: mjx.Data, hook: jax.Array) -> jax.Array:
@@ -279,8 +282,10 @@ class HookManip:
         return jax.lax.fori_loop(0, cfg.move_steps + cfg.settle_steps, body, data)
 
     def held_after(self, grasp: Grasp, action: jax.Array) -> jax.Array:
-        """Whether the hook is still held after ``action`` from the grasp state."""
-        return self.held(self.primitive(grasp.data, action), grasp.hook)
+        """Whether the hook is still held after ``action`` from the grasp state (not where the
+        physics overflowed: :meth:`envs_mjx.hooks.hook_scene.HookScene.physics_overflow`)."""
+        d = self.primitive(grasp.data, action)
+        return self.held(d, grasp.hook) & ~self.scene.physics_overflow(d)
 
     def stable(self, grasp: Grasp) -> jax.Array:
         """The recording stability test (thesis 6.4.1): the hook is held after each of the 12 CM
@@ -302,7 +307,7 @@ class HookManip:
         """One action (a no-op once ``done``); the reward without the lift's terms."""
         cfg = self.cfg
         d = self.primitive(s.data, action)
-        d = jax.tree.map(lambda a, b: jnp.where(s.done, a, b), s.data, d)
+        d = d.where(s.done, s.data)          # MuJoCo Warp's contact pool: the new call's
         move = self.other_movement(s.data, d, s.hook)
         dropped, out = ~self.held(d, s.hook) & ~s.done, self.outside(d, s.hook) & ~s.done
         fail = dropped | out

@@ -28,7 +28,7 @@ Deviations and choices:
   not stated. Here each hook gets a uniform random orientation and an xy offset within
   ±``xy_jitter`` = 0.02 m of the centre, and is placed, one by one, at the lowest of a ladder of
   heights (the first hook's centre 0.1 m above the table, then ``place_dz`` = 0.01 m apart) where it
-  keeps 2 mm from the hooks already placed (checked with MJX's own collision, so parts may nest
+  keeps 2 mm from the hooks already placed (checked with the physics' own collision, so parts may nest
   inside other hooks' openings). The stack then falls together for ``settle_steps`` = 500 physics
   steps (2 s); :meth:`HookScene.settled` flags the few scenes still moving (CPU, two seeds × 32 "3C"
   scenes: 31 and 32 settled, 30 and 31 with hooks in contact). No GraspNet, point clouds or TAG
@@ -44,6 +44,14 @@ Deviations and choices:
   "3C+"/"3S", of 180–420 candidates; at most 76 were active in any step of the uncapped drops
   tried), which makes a CPU step 1.4× ("3C") to 2× ("3S") cheaper. ``max_geom_pairs``
   (bounding-sphere culling) is not used: elongated parts make it unsafe.
+* **Physics implementation** (``HookConfig.impl``, as the gripper tasks'
+  :attr:`envs_mjx.gripper.scene.SceneConfig.impl`): MJX-JAX or MuJoCo Warp. MuJoCo Warp does not
+  read ``max_contact_points``: it keeps every contact, as MuJoCo does, in one pool for all worlds
+  of a physics call, sized when the data is made (``HookConfig.worlds`` ×
+  :func:`~envs_mjx.gripper.scene.physics_capacity`); the contact readers pick this world's
+  entries by :func:`world_index`. MuJoCo Warp reports a pair only within its margin (0), MJX-JAX
+  every candidate pair at its distance: the placement check collides, under Warp, a copy of the
+  model with margin ``2 · PLACE_GAP``, so both report every pair nearer than ``PLACE_GAP``.
 * **Lift test**: straight up ``lift_height`` = 0.15 m (thesis 6.3.3; the notes allow 0.10–0.15) over
   ``lift_steps`` = 100 (0.4 s), then ``hold_steps`` = 50 with the gripper still, so hooks that are
   merely disturbed fall back. Success: the grasped hook's centre rose by more than half the lift
@@ -93,11 +101,29 @@ KEYPOINTS = {
 }
 TASKS = {"2C": ("C", 2), "3C": ("C", 3), "4C": ("C", 4), "3C+": ("C+", 3), "3S": ("S", 3)}
 HOOK_COLORS = ("0.9 0.9 0.9 1", "0.2 0.7 0.3 1", "0.9 0.5 0.1 1", "0.2 0.4 0.9 1")
+PLACE_GAP = 0.002                       # a placed hook keeps this distance (m) from the others
+
+
+@jax.custom_batching.custom_vmap
+def world_index(x: jax.Array) -> jax.Array:
+    """() int32: the index of this world among the worlds of the ``jax.vmap`` levels over which
+    ``x`` is batched, flattened outer-major as MuJoCo Warp flattens a nested vmap's batch into its
+    worlds (``contact.worldid``); 0 outside any vmap. ``x``: a per-world leaf of the data that the
+    physics call returned (e.g. ``qpos``), so that its batched levels are the call's."""
+    del x
+    return jnp.zeros((), jnp.int32)
+
+
+@world_index.def_vmap
+def _world_index_vmap(axis_size, in_batched, x):
+    del in_batched                      # the rule runs only where x, the one argument, is batched
+    return world_index(x[0]) * axis_size + jnp.arange(axis_size, dtype=jnp.int32), True
 
 
 @dataclasses.dataclass(frozen=True)
 class HookConfig:
-    """Physics and scene-generation settings of the hook tasks (see the module docstring)."""
+    """Physics and scene-generation settings of the hook tasks (see the module docstring); the
+    physics implementation and MuJoCo Warp's batch size as :class:`envs_mjx.gripper.scene.SceneConfig`'s."""
 
     task: str = "3C"
     """one of ``TASKS``"""
@@ -133,6 +159,14 @@ class HookConfig:
     """physics steps with the gripper still after the lift"""
     carry_threshold: float = 0.02
     """rise of another hook's centre (m) that counts as brought along"""
+    impl: str = "auto"
+    """physics implementation: ``jax`` (MJX-JAX), ``warp`` (MuJoCo Warp through MJX) or ``auto``
+    (:func:`envs_mjx.gripper.scene.resolve_impl`: warp on a CUDA device when warp-lang imports,
+    else jax), resolved when the :class:`HookScene` is built (``HookScene.impl``)"""
+    worlds: int = 1
+    """(warp) worlds in the largest batch one physics call steps, every vmapped axis flattened
+    (e.g. scenes × placement candidates in :meth:`HookScene.drop_qpos`): MuJoCo Warp's contact
+    pool is this × :func:`envs_mjx.gripper.scene.physics_capacity`'s contacts of one world"""
 
 
 def hook_xml(name: str, kind: str, pos=(0.0, 0.0, 0.0), color: str = HOOK_COLORS[0],
@@ -165,7 +199,10 @@ class LiftResult:
 
 
 class HookScene:
-    """A hook task's model and its pure functions (see the module docstring)."""
+    """A hook task's model and its pure functions (see the module docstring). ``impl`` is the
+    resolved physics implementation; under ``warp`` ``sys`` is MuJoCo Warp's model, its data
+    (:meth:`make_data`) holds ``naconmax`` contacts for ``cfg.worlds`` worlds and ``njmax``
+    constraint rows per world, and :meth:`physics_overflow` tells a world that ran out of room."""
 
     def __init__(self, cfg: HookConfig = HookConfig()):
         self.cfg = cfg
@@ -180,7 +217,17 @@ class HookScene:
                                ls_iterations=cfg.ls_iterations)
         self.xml = scene.scene_xml(objects, sc, extra)
         self.mj_model = m = mujoco.MjModel.from_xml_string(self.xml)
-        self.sys = mjx.put_model(m)
+        self.impl = scene.resolve_impl(cfg.impl)
+        if self.impl == "warp":
+            self.sys = self._warp_model(m)
+            gap = mujoco.MjModel.from_xml_string(self.xml)
+            gap.geom_margin[:] = 2 * PLACE_GAP
+            self._gap_sys = self._warp_model(gap)
+        else:
+            self.sys = self._gap_sys = mjx.put_model(m)
+        contacts, rows = scene.physics_capacity(m)
+        #: MuJoCo Warp's contact room for a whole call's batch, and constraint rows per world
+        self.naconmax, self.njmax = contacts * max(1, cfg.worlds), rows
         self.gripper_qpos = int(m.jnt_qposadr[m.joint("gripper").id])
         self.gripper_qvel = int(m.jnt_dofadr[m.joint("gripper").id])
         self.finger_qpos = np.array([m.jnt_qposadr[m.joint(f).id]
@@ -190,6 +237,42 @@ class HookScene:
         self.hook_body = np.array([m.body(n).id for n in self.names])
         self.local_keypoints = jnp.array(KEYPOINTS[self.kind])
         self.park = jnp.array([CENTRE[0], CENTRE[1], CENTRE[2] + 0.6])  # gripper out of the way
+
+    @staticmethod
+    def _warp_model(m: mujoco.MjModel) -> mjx.Model:
+        """MuJoCo Warp's model of ``m``, printing only capacity overflows."""
+        sys = mjx.put_model(m, impl="warp")
+        opt = sys.opt
+        return sys.replace(opt=opt.replace(_impl=opt._impl.replace(
+            warn_overflow=scene.WARP_CAPACITY_OVERFLOWS)))
+
+    def make_data(self) -> mjx.Data:
+        """A fresh ``mjx.Data`` of this scene's physics implementation (warp: sized for
+        ``cfg.worlds`` worlds)."""
+        if self.impl == "warp":
+            return mjx.make_data(self.mj_model, impl="warp", naconmax=self.naconmax,
+                                 njmax=self.njmax)
+        return mjx.make_data(self.sys)
+
+    def contacts(self, data: mjx.Data) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """(geom1, geom2, dist) of the contacts of ``data`` (after a step, forward or collision);
+        under warp the pool's slots of other worlds and the unused ones have dist +inf."""
+        if self.impl == "warp":
+            i = data._impl
+            mine = (jnp.arange(i.contact__dist.shape[0]) < i.nacon[0]) \
+                & (i.contact__worldid == world_index(data.qpos))
+            return i.contact__geom[:, 0], i.contact__geom[:, 1], \
+                jnp.where(mine, i.contact__dist, jnp.inf)
+        c = data._impl.contact
+        return c.geom1, c.geom2, c.dist
+
+    def physics_overflow(self, data: mjx.Data) -> jax.Array:
+        """Bool scalar: MuJoCo Warp ran out of room in this world since its data was made
+        (contacts, candidate pairs or constraint rows dropped; ``overflow`` only grows until the
+        next :meth:`make_data`); always False under MJX-JAX."""
+        if self.impl != "warp":
+            return jnp.bool_(False)
+        return (data._impl.overflow & scene.WARP_CAPACITY_OVERFLOWS) != 0
 
     # --- state readers -------------------------------------------------------------------------
     def keypoints(self, data: mjx.Data) -> jax.Array:
@@ -215,7 +298,7 @@ class HookScene:
 
     def penetration(self, data: mjx.Data) -> jax.Array:
         """Deepest penetration (m, ≥ 0) among the contacts of ``data`` (after a step/forward)."""
-        return jnp.maximum(-jnp.min(data._impl.contact.dist), 0.0)
+        return jnp.maximum(-jnp.min(self.contacts(data)[2]), 0.0)
 
     # --- building states -----------------------------------------------------------------------
     def make_state(self, qpos: jax.Array, tip=None, quat=None, fingers=FINGER_MAX) -> mjx.Data:
@@ -225,7 +308,7 @@ class HookScene:
         quat = jnp.array([1.0, 0, 0, 0]) if quat is None else jnp.asarray(quat, jnp.float32)
         g = self.gripper_qpos
         qpos = qpos.at[g:g + 3].set(tip).at[g + 3:g + 7].set(quat)
-        d = mjx.make_data(self.sys)
+        d = self.make_data()
         d = d.replace(qpos=qpos, mocap_pos=d.mocap_pos.at[0].set(tip),
                       mocap_quat=d.mocap_quat.at[0].set(quat),
                       ctrl=jnp.full(self.mj_model.nu, fingers))
@@ -240,15 +323,20 @@ class HookScene:
         return jax.lax.fori_loop(0, n, lambda _, d: mjx.step(self.sys, d), data)
 
     def _hook_gap(self, data: mjx.Data, i: int) -> jax.Array:
-        """Smallest contact distance between hook i and the other hooks (collision only)."""
-        d = mjx.collision(self.sys, mjx.kinematics(self.sys, data))
-        c = d._impl.contact
+        """Smallest contact distance between hook i and the other hooks (collision only; under
+        warp +inf when none is nearer than the placement model's margin, 2 · ``PLACE_GAP``)."""
+        if self.impl == "warp":
+            from mujoco.mjx.warp import collision_driver
+            d = collision_driver.collision(self._gap_sys, mjx.kinematics(self._gap_sys, data))
+        else:
+            d = mjx.collision(self.sys, mjx.kinematics(self.sys, data))
+        geom1, geom2, dist = self.contacts(d)
         body = jnp.asarray(self.mj_model.geom_bodyid)
-        b1, b2 = body[c.geom1], body[c.geom2]
+        b1, b2 = body[geom1], body[geom2]
         hooks = jnp.asarray(self.hook_body)
         is_hook = lambda b: jnp.any(b[:, None] == hooks, axis=-1)
         mine = ((b1 == hooks[i]) & is_hook(b2)) | ((b2 == hooks[i]) & is_hook(b1))
-        return jnp.min(jnp.where(mine, c.dist, jnp.inf))
+        return jnp.min(jnp.where(mine, dist, jnp.inf))
 
     def drop_qpos(self, key: jax.Array) -> jax.Array:
         """Random orientations, small xy offsets; each hook at the lowest free candidate height."""
@@ -260,14 +348,14 @@ class HookScene:
         # unplaced hooks wait far apart, high above the table
         far = jnp.array([[CENTRE[0] + 0.3 * (i + 1), 0.5, 1.0] for i in range(self.n_hooks)])
         qpos = self.set_hooks(jnp.asarray(self.mj_model.qpos0), far, quat)
-        d0 = mjx.make_data(self.sys)
+        d0 = self.make_data()
         heights = TABLE_Z + cfg.drop_height + cfg.place_dz * jnp.arange(cfg.place_candidates)
         for i in range(self.n_hooks):
             a = self.hook_qpos[i]
             cand = jax.vmap(lambda z, a=a, i=i: qpos.at[a:a + 3].set(
                 jnp.array([xy[i, 0], xy[i, 1], z])))(heights)
             gap = jax.vmap(lambda q, i=i: self._hook_gap(d0.replace(qpos=q), i))(cand)
-            free = gap > 0.002
+            free = gap > PLACE_GAP
             k = jnp.where(jnp.any(free), jnp.argmax(free), cfg.place_candidates - 1)
             qpos = cand[k]
         return qpos

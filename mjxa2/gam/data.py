@@ -9,6 +9,9 @@
 3. each valid grasp executed (:meth:`HookScene.grasp`); it is *held* when both fingers touch one
    hook (:meth:`envs_mjx.hooks.hook_manip.HookManip.held`), and that hook is the grasped one (read from
    the simulation, not from the generator, which knows nothing of hooks);
+   a scene or grasp whose physics overflowed (MuJoCo Warp:
+   :meth:`envs_mjx.hooks.hook_scene.HookScene.physics_overflow`) counts as not settled / not held,
+   and a stability rollout that overflowed as failed;
 4. the held grasps' restart states gathered on the host and run through the stability test
    (:meth:`HookManip.stable`: each of the 12 CM actions once from the grasp state), in fixed-size
    padded batches of ``stab_chunk`` (one compiled program); the stable ones are kept;
@@ -81,16 +84,31 @@ class RecordConfig:
     """XLA backend optimisation level 0 (less compile time, slower programs: tests, smoke runs)"""
 
 
-def task_configs(task: str, cfg: RecordConfig):
+def physics_worlds(cfg: RecordConfig, *batches: int) -> int:
+    """The largest batch one physics call of :func:`record` steps under ``cfg`` — a chunk's
+    scenes × the placement candidates of a drop (:meth:`HookScene.drop_qpos`) or × its grasps,
+    the stability chunk × the 12 CM actions — or of ``batches`` (the other stages' batches, e.g.
+    DQN seeds × envs, the label batch): MuJoCo Warp's ``HookConfig.worlds``."""
+    from envs_mjx.hooks import hook_manip, hook_scene as hooks
+
+    cm = len(hook_manip.action_table(hook_manip.ManipConfig(action_set="CM")))
+    return max(cfg.chunk * max(hooks.HookConfig().place_candidates, cfg.grasps_per_scene),
+               cfg.stab_chunk * cm, *batches)
+
+
+def task_configs(task: str, cfg: RecordConfig, impl: str = "jax", worlds: int = 0):
     """The hook scene, camera, grasp, encoder and manipulation configs of hook task ``task``
-    under ``cfg``'s overrides (its zero fields keep the defaults)."""
+    under ``cfg``'s overrides (its zero fields keep the defaults). ``impl``: the scenes' physics
+    (``HookConfig.impl``); its MuJoCo Warp batch covers :func:`record` (:func:`physics_worlds`)
+    and ``worlds``, which a caller running larger batches (policy, labels, MAGF) must pass."""
     from envs_mjx.hooks import hook_manip, hook_scene as hooks
     from mjxa2.gam import camera, grasp_sampler, pointnet
 
     or_ = lambda v, d: v if v else d
     hc = hooks.HookConfig()
     hook = dataclasses.replace(hc, task=task, settle_steps=or_(cfg.settle_steps, hc.settle_steps),
-                               close_steps=or_(cfg.close_steps, hc.close_steps))
+                               close_steps=or_(cfg.close_steps, hc.close_steps), impl=impl,
+                               worlds=physics_worlds(cfg, worlds))
     cc = camera.CameraConfig()
     cam = dataclasses.replace(cc, resolution=or_(cfg.resolution, cc.resolution))
     gc = grasp_sampler.GraspConfig()
@@ -115,7 +133,7 @@ def restore(scene, state: dict):
     from mujoco import mjx
     import jax.numpy as jnp
 
-    d = mjx.make_data(scene.sys).replace(**{f: jnp.asarray(state[f]) for f in STATE_FIELDS})
+    d = scene.make_data().replace(**{f: jnp.asarray(state[f]) for f in STATE_FIELDS})
     return mjx.forward(scene.sys, d)
 
 
@@ -188,10 +206,11 @@ def task_programs(task: str, cfg: RecordConfig):
         def execute(tip, quat):
             gd = scene.grasp(d, tip, quat)
             on = jax.vmap(lambda h: manip.held(gd, h))(jnp.arange(n_hooks))
-            return restart_state(gd), jnp.argmax(on).astype(jnp.int32), jnp.any(on)
+            held = jnp.any(on) & ~scene.physics_overflow(gd)
+            return restart_state(gd), jnp.argmax(on).astype(jnp.int32), held
 
         state, hook, held = jax.vmap(execute)(g.tip, g.quat)
-        return scene.settled(d), cloud, g, state, hook, held & g.valid
+        return scene.settled(d) & ~scene.physics_overflow(d), cloud, g, state, hook, held & g.valid
 
     perceive = jit(jax.vmap(one_scene))
 
