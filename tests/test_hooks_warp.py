@@ -109,15 +109,17 @@ def test_jax_path_is_unchanged():
 def settled_states(s: hooks.HookScene) -> dict:
     """Restart states (``mjxa2.gam.data.STATE_FIELDS``) of two "2C" scenes stepped by MuJoCo C:
     (lock) hook 0 flat, grasped top-down at its bar centre, hook 1 upside down astride its right
-    arm; (miss) the hooks apart, the fingers closed 0.05 m above hook 0. Fingers closed over 50
-    steps, then 150 more: the hooks rest."""
+    arm; (miss) hook 1 lying across hook 0's bar, the fingers closed 0.05 m above hook 0.
+    Fingers closed over 50 steps, then 150 more: the hooks rest."""
     a = CENTRE + [0.0, 0.0, 0.007]
     q0 = jnp.asarray(s.mj_model.qpos0)
     lock = s.set_hooks(q0, jnp.array([a, CENTRE + [0.068, 0.025, 0.0435]]),
                        jnp.array([FLAT, INVERTED]))
-    free = s.set_hooks(q0, jnp.array([a, CENTRE + [0.12, 0.12, 0.007]]), jnp.array([FLAT, FLAT]))
+    across = hm.quat_mul(jnp.array([R, 0.0, 0.0, R]), jnp.asarray(FLAT, jnp.float32))
+    stack = s.set_hooks(q0, jnp.array([a, CENTRE + [0.0, 0.0, 0.0215]]),
+                        jnp.stack([jnp.asarray(FLAT, jnp.float32), across]))
     rows = []
-    for qpos, tip in ((lock, a), (free, a + [0.0, 0.0, 0.05])):
+    for qpos, tip in ((lock, a), (stack, a + [0.0, 0.0, 0.05])):
         m, d = s.mj_model, mujoco.MjData(s.mj_model)
         q = np.array(qpos, np.float64)
         g = s.gripper_qpos
@@ -143,8 +145,9 @@ def contact_reads(s: hooks.HookScene, manip: hm.HookManip, state: dict):
 @needs_warp
 def test_warp_contact_reads_agree_with_jax():
     """The same two settled states under both implementations, vmapped (warp also as a nested
-    2 × 2 batch, worlds swapped): every world reads its own contacts."""
-    cfg = hooks.HookConfig(task="2C", worlds=4)
+    2 × 2 batch, worlds swapped): every world reads its own contacts. MJX-JAX without its
+    contact cap, so that it reports every hook pair."""
+    cfg = hooks.HookConfig(task="2C", worlds=4, max_contact_points=-1)
     sj = hooks.HookScene(dataclasses.replace(cfg, impl="jax"))
     sw = hooks.HookScene(dataclasses.replace(cfg, impl="warp"))
     state = settled_states(sj)
@@ -154,9 +157,9 @@ def test_warp_contact_reads_agree_with_jax():
     pw, gw, hw, ow = jax.device_get(jax.jit(jax.vmap(warp_one))(state))
     nested = jax.tree.map(lambda x: jnp.stack([x, x[::-1]]), state)
     pn, gn, hn, on = jax.device_get(jax.jit(jax.vmap(jax.vmap(warp_one)))(nested))
-    # lock: hook 0 held, the hooks touch; miss: nothing held, the hooks apart
+    # lock: hook 0 held; miss: nothing held, the hooks touch
     np.testing.assert_array_equal(hj, [[True, False], [False, False]])
-    assert np.all(gj[0] < hooks.PLACE_GAP) and np.all(gj[1] > 2 * hooks.PLACE_GAP)
+    assert np.all(gj[1] < hooks.PLACE_GAP) and pj[1] > 0
     assert not oj.any() and not ow.any() and not on.any()
     for p, g, h in ((pw, gw, hw), (pn[0], gn[0], hn[0]), (pn[1, ::-1], gn[1, ::-1], hn[1, ::-1])):
         np.testing.assert_array_equal(h, hj)
@@ -164,19 +167,24 @@ def test_warp_contact_reads_agree_with_jax():
         np.testing.assert_array_equal(g > hooks.PLACE_GAP, gj > hooks.PLACE_GAP)
         near = gj < 2 * hooks.PLACE_GAP       # warp reports only pairs within its margin
         np.testing.assert_allclose(g[near], gj[near], atol=3e-4)
-        assert np.all(np.isinf(g[~near]))
+        assert np.all(g[~near] >= 2 * hooks.PLACE_GAP - 1e-6)
 
 
 @needs_warp
 def test_warp_overflow_is_reported_per_world():
-    """A contact pool sized for one world, read by two: a world that found no room reports an
-    overflow; sized for the two, none does."""
+    """A contact pool sized for one world, filled by eight: after a forward (no overflow bit, more
+    contacts than room) and after a step (the bit) the worlds report an overflow; sized for the
+    eight, none does."""
     state = None
-    for worlds, want in ((1, True), (2, False)):
+    for worlds, want in ((1, True), (8, False)):
         s = hooks.HookScene(hooks.HookConfig(task="2C", impl="warp", worlds=worlds))
-        state = settled_states(s) if state is None else state
-        over = jax.jit(jax.vmap(lambda st: s.physics_overflow(gam_data.restore(s, st))))(state)
-        assert bool(np.any(over)) == want
+        if state is None:
+            state = jax.tree.map(lambda x: np.concatenate([x] * 4), settled_states(s))
+        def run(st):
+            d = gam_data.restore(s, st)
+            return s.physics_overflow(d), s.physics_overflow(mjx.step(s.sys, d))
+        for over in jax.jit(jax.vmap(run))(state):
+            assert bool(np.any(over)) == want
 
 
 def test_pipeline_sizes_the_warp_batch():

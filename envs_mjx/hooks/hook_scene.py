@@ -268,11 +268,14 @@ class HookScene:
 
     def physics_overflow(self, data: mjx.Data) -> jax.Array:
         """Bool scalar: MuJoCo Warp ran out of room in this world since its data was made
-        (contacts, candidate pairs or constraint rows dropped; ``overflow`` only grows until the
-        next :meth:`make_data`); always False under MJX-JAX."""
+        (contacts, candidate pairs or constraint rows dropped: its ``overflow`` bitmask, which a
+        step sets and which only grows until the next :meth:`make_data`), or the last call found
+        more contacts than the pool holds (``nacon`` > ``naconmax``: a forward or collision call
+        sets no bit; every world of the call counts); always False under MJX-JAX."""
         if self.impl != "warp":
             return jnp.bool_(False)
-        return (data._impl.overflow & scene.WARP_CAPACITY_OVERFLOWS) != 0
+        i = data._impl
+        return ((i.overflow & scene.WARP_CAPACITY_OVERFLOWS) != 0) | (i.nacon[0] > i.naconmax)
 
     # --- state readers -------------------------------------------------------------------------
     def keypoints(self, data: mjx.Data) -> jax.Array:
@@ -324,7 +327,8 @@ class HookScene:
 
     def _hook_gap(self, data: mjx.Data, i: int) -> jax.Array:
         """Smallest contact distance between hook i and the other hooks (collision only; under
-        warp +inf when none is nearer than the placement model's margin, 2 · ``PLACE_GAP``)."""
+        warp at least the placement model's margin, 2 · ``PLACE_GAP``, or +inf, when no pair is
+        nearer)."""
         if self.impl == "warp":
             from mujoco.mjx.warp import collision_driver
             d = collision_driver.collision(self._gap_sys, mjx.kinematics(self._gap_sys, data))
