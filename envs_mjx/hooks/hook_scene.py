@@ -28,8 +28,8 @@ Deviations and choices:
   not stated. Here each hook gets a uniform random orientation and an xy offset within
   ±``xy_jitter`` = 0.02 m of the centre, and is placed, one by one, at the lowest of a ladder of
   heights (the first hook's centre 0.1 m above the table, then ``place_dz`` = 0.01 m apart) where it
-  keeps 2 mm from the hooks already placed (checked with the physics' own collision, so parts may nest
-  inside other hooks' openings). The stack then falls together for ``settle_steps`` = 500 physics
+  keeps 2 mm (``PLACE_GAP``) from the hooks already placed (checked with the physics' own
+  collision, so parts may nest inside other hooks' openings). The stack then falls together for ``settle_steps`` = 500 physics
   steps (2 s); :meth:`HookScene.settled` flags the few scenes still moving (CPU, two seeds × 32 "3C"
   scenes: 31 and 32 settled, 30 and 31 with hooks in contact). No GraspNet, point clouds or TAG
   scores here.
@@ -123,7 +123,8 @@ def _world_index_vmap(axis_size, in_batched, x):
 @dataclasses.dataclass(frozen=True)
 class HookConfig:
     """Physics and scene-generation settings of the hook tasks (see the module docstring); the
-    physics implementation and MuJoCo Warp's batch size as :class:`envs_mjx.gripper.scene.SceneConfig`'s."""
+    physics implementation and MuJoCo Warp's batch size as
+    :class:`envs_mjx.gripper.scene.SceneConfig`'s."""
 
     task: str = "3C"
     """one of ``TASKS``"""
