@@ -181,15 +181,16 @@ class FromRestart:
         return HookManip.label_grasps(self, policy_fn, states, batch_size)
 
 
-def task_programs(task: str, cfg: RecordConfig):
-    """The scene, manipulation task and the jitted pieces of :func:`record`."""
+def task_programs(task: str, cfg: RecordConfig, impl: str = "jax", worlds: int = 0):
+    """The scene, manipulation task and the jitted pieces of :func:`record` (``impl``,
+    ``worlds``: :func:`task_configs`')."""
     import jax
     import jax.numpy as jnp
 
     from envs_mjx.hooks import hook_manip, hook_scene as hooks
     from mjxa2.gam import camera, grasp_sampler, pointnet
 
-    hook_cfg, cam, gcfg, enc, manip_cfg = task_configs(task, cfg)
+    hook_cfg, cam, gcfg, enc, manip_cfg = task_configs(task, cfg, impl, worlds)
     scene = hooks.HookScene(hook_cfg)
     manip = hook_manip.HookManip(scene, manip_cfg)
     keep, exclude = camera.hook_geoms(scene), camera.gripper_bodies(scene)
