@@ -57,8 +57,8 @@ STEP_GAP = [-0.0010216647060588002]
 
 
 def test_default_impl_and_world_index():
-    assert hooks.HookConfig().impl == "auto"
-    assert hooks.HookScene(hooks.HookConfig(task="2C")).impl == scene.resolve_impl("auto")
+    assert hooks.HookConfig().impl == "jax"
+    assert hooks.HookScene(hooks.HookConfig(task="2C", impl="auto")).impl == scene.resolve_impl("auto")
     x = jnp.zeros((2, 3, 5))
     assert int(hooks.world_index(x[0, 0])) == 0
     np.testing.assert_array_equal(jax.vmap(hooks.world_index)(x[0]), [0, 1, 2])

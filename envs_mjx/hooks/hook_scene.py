@@ -160,10 +160,12 @@ class HookConfig:
     """physics steps with the gripper still after the lift"""
     carry_threshold: float = 0.02
     """rise of another hook's centre (m) that counts as brought along"""
-    impl: str = "auto"
-    """physics implementation: ``jax`` (MJX-JAX), ``warp`` (MuJoCo Warp through MJX) or ``auto``
-    (:func:`envs_mjx.gripper.scene.resolve_impl`: warp on a CUDA device when warp-lang imports,
-    else jax), resolved when the :class:`HookScene` is built (``HookScene.impl``)"""
+    impl: str = "jax"
+    """physics implementation: ``jax`` (MJX-JAX, any device), ``warp`` (MuJoCo Warp through MJX)
+    or ``auto`` (:func:`envs_mjx.gripper.scene.resolve_impl`: warp on a CUDA device when warp-lang
+    imports, else jax), resolved when the :class:`HookScene` is built (``HookScene.impl``); jax
+    by default, as :class:`~envs_mjx.gripper.scene.SceneConfig`, since warp needs ``worlds``
+    sized for the batch"""
     worlds: int = 1
     """(warp) worlds in the largest batch one physics call steps, every vmapped axis flattened
     (e.g. scenes × placement candidates in :meth:`HookScene.drop_qpos`): MuJoCo Warp's contact
