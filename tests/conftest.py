@@ -21,3 +21,29 @@ import jax  # noqa: E402
 
 jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
+# ---- scheduling over the two xdist workers (pyproject: --dist loadgroup --no-loadscope-reorder)
+import pytest  # noqa: E402
+
+#: measured seconds per xdist group (a test file, or a test a file sends off on its own with
+#: ``@pytest.mark.xdist_group(NAME)``) in a cold-cache run of the suite: the heaviest groups
+#: are handed out first, so that no worker starts a long group when the other is nearly done.
+#: A group missing here counts as 0 s (it goes last).
+GROUP_SECONDS = {}
+
+
+def _group(item):
+    mark = item.get_closest_marker("xdist_group")
+    return mark.args[0] if mark.args else mark.kwargs.get("name", "default")
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_collection_modifyitems(config, items):
+    # a file's tests are one group (its module-scoped compiled fixtures are built once, on one
+    # worker) unless a test names a group of its own
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(item.path.stem))
+    # the heaviest groups first (a stable sort: a group's tests keep their order)
+    items.sort(key=lambda item: (-GROUP_SECONDS.get(_group(item), 0.0), _group(item)))

@@ -30,6 +30,7 @@ def test_bad_choice_names_the_valid_ones(field):
         loop.check_config(loop.RunConfig(her_future_from=0))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("flag", ["--sampling"])   # the other two share its check
 def test_cli_rejects_a_bad_choice_with_exit_2(flag):
     r = subprocess.run([sys.executable, "train.py", flag, "bogus"], cwd=ROOT,

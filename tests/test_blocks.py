@@ -13,6 +13,8 @@ import envs_mjx
 from envs_mjx import scene
 
 N = 8
+#: every test here compiles an MJX program or reads its results: not in -m "not slow"
+pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")

@@ -13,6 +13,8 @@ from envs_mjx import chest, scene
 
 N = 8
 SIZES = {"chest_push": (7, 3, 0.12), "chest_pick_and_place": (8, 4, 0.10)}
+#: every test here compiles an MJX program or reads its results: not in -m "not slow"
+pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module", params=sorted(SIZES))

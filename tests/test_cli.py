@@ -193,6 +193,7 @@ def test_out_and_resume_errors(capsys, tmp_path):
     fails(capsys, ["--out", str(run)], "already holds a run")
 
 
+@pytest.mark.slow
 def test_bad_input_exits_before_compiling():
     t = time.time()
     r = subprocess.run([sys.executable, str(ROOT / "train.py"), "--variant", "nope"],
@@ -205,6 +206,7 @@ def strip(rows):
     return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
 
 
+@pytest.mark.slow
 def test_resume_matches_straight_run(tmp_path, capsys, monkeypatch):
     from mjxa2 import io
 
@@ -343,6 +345,8 @@ def test_a_signal_during_a_checkpoint_save_lets_the_save_finish(tmp_path, monkey
         stop._handle(None, None)
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("cli_uof")   # the longest test: a worker of its own
 def test_uof_run_stops_at_its_time_limit_and_resumes(tmp_path, capsys):
     """The UOF command line's loop end to end: a run whose time limit allows one epoch saves a
     checkpoint after it and stops; --resume continues it to its last epoch; --also adds a
@@ -394,6 +398,8 @@ def test_uof_run_stops_at_its_time_limit_and_resumes(tmp_path, capsys):
         assert e.value.code == 2 and match in capsys.readouterr().err
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("cli_hac")
 def test_hac_run_reports_the_every_goal_tests(tmp_path, capsys):
     """``train.py hac`` end to end on task 1 (one tiny epoch): its tests of every subtask's
     goal (⌈2 / 3⌉ = 1 episode per goal) reach the epoch line and metrics.jsonl; eval.py
@@ -420,6 +426,7 @@ def test_hac_run_reports_the_every_goal_tests(tmp_path, capsys):
     assert np.asarray(res["success_by_goal"]).shape == (1, 3)
 
 
+@pytest.mark.slow
 def test_also_adds_grid_points_to_one_program(tmp_path, capsys):
     """--also: Fig. 4.9's variants and an η ablation as one program; a point given twice runs
     once; eval.py --select picks the ablation's curves out of the run."""
@@ -479,6 +486,8 @@ def test_eval_table_names_every_grid_point(tmp_path, capsys):
     assert [r.split()[-1] for r in rows] == ["0.12"] + ["-"] * 5   # authors' setting only τ_S 0.3
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("cli_benches")
 def test_throughput_bench_runs(tmp_path):
     r = subprocess.run([sys.executable, str(ROOT / "bench" / "gdk_throughput.py"), "--smoke",
                         "--envs", "1,16", "--seeds", "1,2", "--out", str(tmp_path)],
@@ -490,6 +499,8 @@ def test_throughput_bench_runs(tmp_path):
     assert all(l["env_steps_per_s"] > 0 for l in res["loop"])
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("cli_benches")
 def test_mjx_benches_run(tmp_path, capsys):
     """env_throughput on a tiny batch: the records it promises; train_throughput's and
     gam_throughput's input checks (in this process: each is refused before any compilation)
@@ -539,6 +550,7 @@ def test_eval_draws_one_panel_per_run(tmp_path, capsys):
     assert "needs --panels" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_fig4_9_manipulation_script_resumes_in_chunks(tmp_path):
     """The GPU script's back-to-back calls: the second call continues the run to EPOCHS (the
     mechanics are task-independent: GridDoorKey keeps the test cheap); GRID replaces the

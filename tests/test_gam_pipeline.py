@@ -252,6 +252,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_hook_manip import c_grasp  # noqa: E402  (the open gripper closed by MuJoCo C)
 
 
+@pytest.mark.slow
 def test_stability_program_keeps_held_grasp_drops_miss():
     cfg = gam_data.RecordConfig(fast_compile=True)
     scene, manip, _, _, _, stability, _ = gam_data._programs("2C", cfg)

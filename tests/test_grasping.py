@@ -81,6 +81,7 @@ def surface_distance(s, keep, d, i, p):
     return min(abs(box_distance(s, d, i, g, p)) for g in keep)
 
 
+@pytest.mark.slow
 def test_point_cloud_lies_on_the_hooks(pipeline):
     s, keep, d, cloud, *_ = pipeline
     valid = np.asarray(cloud.valid)
@@ -106,6 +107,7 @@ def test_point_cloud_lies_on_the_hooks(pipeline):
         assert set(hook_of[i][valid[i]]) == set(s.hook_body.tolist())
 
 
+@pytest.mark.slow
 def test_grasps_touch_the_hook_within_the_opening(pipeline):
     s, keep, d, cloud, g, *_ = pipeline
     assert np.all(np.asarray(cloud.valid).sum(1) <= GRASP.n_points)
@@ -135,6 +137,7 @@ def test_grasps_touch_the_hook_within_the_opening(pipeline):
             assert not np.any(inside & (np.abs(loc[:, 1]) > 0.035) & (np.abs(loc[:, 1]) < 0.051))
 
 
+@pytest.mark.slow
 def test_best_grasp_lifts_its_hook(pipeline):
     hook, res = pipeline[-3], pipeline[-2]
     success = np.asarray(res.success)
@@ -153,6 +156,7 @@ def test_mat_to_quat_matches_mujoco():
     np.testing.assert_allclose(np.asarray(out), qs * np.sign(qs[:, :1]), atol=1e-5)
 
 
+@pytest.mark.slow
 def test_encoder_features_and_pretext_loss(pipeline):
     cloud, g, cands = pipeline[3], pipeline[4], pipeline[-1]
     cfg = grasping.EncoderConfig(steps=40, batch=16, n_crop=32, grasp_cfg=GRASP)

@@ -124,6 +124,7 @@ def test_action_sets():
         np.testing.assert_allclose(float(pos[2]), want, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_slm_lifts_free_hook(episodes):
     _, _, out, _ = episodes
     o, held = out["free"]
@@ -133,6 +134,7 @@ def test_slm_lifts_free_hook(episodes):
     np.testing.assert_allclose(float(o.ret), 10.0, atol=1e-3)   # +10 + κ·(≈ 0 movement)
 
 
+@pytest.mark.slow
 def test_slm_does_not_separate_interlocked_pair(episodes):
     _, _, out, _ = episodes
     o, held = out["lock"]
@@ -142,6 +144,7 @@ def test_slm_does_not_separate_interlocked_pair(episodes):
     np.testing.assert_allclose(float(o.ret), -float(o.movement), rtol=1e-5)   # 0 + κ·d_obj
 
 
+@pytest.mark.slow
 def test_cm_actions_keep_the_grasp(episodes):
     """The stability test's criterion: held after each CM action from the grasp state (−z stops
     at the table floor); +x moves the mocap 0.05 along world x, the far hook stays put."""
@@ -158,6 +161,7 @@ def test_cm_actions_keep_the_grasp(episodes):
     assert max(float(st.movement) for st, *_ in steps["lock"]) > 1e-3   # hook 1 disturbed
 
 
+@pytest.mark.slow
 def test_leaving_workspace_and_drop_terminate(episodes):
     s, cm, out, steps = episodes
     # edge: hook 0's centre ends at x + 0.17 of the centre: out of the workspace, −10, done

@@ -101,6 +101,7 @@ def test_keypoints_at_known_pose():
                                                      [-0.036, 0.018, 0]]), atol=1e-6)
 
 
+@pytest.mark.slow
 def test_dropped_scenes_settle(dropped):
     s, _, d = dropped
     assert d.qpos.shape[0] == N and bool(jnp.all(jnp.isfinite(d.qpos)))
@@ -118,6 +119,7 @@ def test_dropped_scenes_settle(dropped):
     assert sum(min(c + [1.0]) < 0.0 for c in contacts) >= N // 2
 
 
+@pytest.mark.slow
 def test_drop_placement_is_collision_free(dropped):
     s, q, _ = dropped
     for qi in q:
@@ -127,6 +129,7 @@ def test_drop_placement_is_collision_free(dropped):
     assert np.all(z[:, 1:] >= TABLE_Z + 0.1 - 1e-6) and np.all(z < TABLE_Z + 0.45)
 
 
+@pytest.mark.slow
 def test_lift_free_hook_succeeds(lifted):
     _, _, fingers, res = lifted
     assert np.all(np.asarray(fingers[:2]) < 0.0075)      # closed on the 0.014 m bar
@@ -136,6 +139,7 @@ def test_lift_free_hook_succeeds(lifted):
         assert float(res.rise[i, 0]) > 0.12 and abs(float(res.rise[i, 1])) < 1e-3
 
 
+@pytest.mark.slow
 def test_lift_interlocked_pair_fails(lifted):
     s, (_, lock), _, res = lifted
     assert min(hook_contacts(s, lock) + [1.0]) > -1e-3   # the pair starts touching at most

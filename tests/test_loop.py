@@ -104,6 +104,7 @@ def test_variants_are_member_leaves(setup):
     np.testing.assert_allclose(eps[2], 0.05 + 0.95 * (1 - S), rtol=1e-5)
 
 
+@pytest.mark.slow
 def test_sharded_over_four_cpu_devices():
     code = f"""
 import sys; sys.path.insert(0, {str(ROOT)!r})
@@ -132,6 +133,7 @@ print('ok', ts.buffer.obs.sharding.spec)
     assert "ok" in r.stdout
 
 
+@pytest.mark.slow
 def test_learns_the_key_subgoal():
     """One epoch of a short schedule: the greedy policy reaches the key from the start far
     more often than a uniform random policy does (which the same evaluation measures).

@@ -34,6 +34,7 @@ def test_where_batch_takes_shared_leaves_from_new():
     np.testing.assert_array_equal(out["shared"], new["shared"])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("task", GRIPPER_TASKS)
 def test_physics_capacity_bounds_every_contact_mjx_can_make(task):
     """MJX-JAX allocates a slot for every contact its collision functions can return and a
@@ -49,6 +50,7 @@ def test_warp_capacity_bits_leave_out_the_iteration_caps():
     assert scene.WARP_CAPACITY_OVERFLOWS == (1 << 12) - 1 - (1 << 9) - (1 << 10)
 
 
+@pytest.mark.slow
 def test_impl_option_is_checked_and_resolved():
     assert scene.resolve_impl("jax") == "jax"
     assert scene.resolve_impl("auto") == ("warp" if jax.default_backend() == "gpu"

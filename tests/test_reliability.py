@@ -97,6 +97,7 @@ def _cut(path: Path, keep: float):
     path.write_bytes(raw[:int(len(raw) * keep)])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("damage, match", [
     ("truncated", "truncated at leaf"),
     ("random", "not an mjxa2 checkpoint"),
@@ -135,6 +136,7 @@ def _template(run: Path):
     return cli.a2_template(init, cfg["members"])
 
 
+@pytest.mark.slow
 def test_resume_refuses_a_checkpoint_of_another_run(capsys, run, tmp_path):
     """Another run's checkpoint copied in: refused by its shapes (another member count) or,
     of the same shapes (another seed), by the run digest in its header."""
@@ -155,6 +157,7 @@ def test_resume_refuses_a_checkpoint_of_another_run(capsys, run, tmp_path):
             two)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("damage, match", [
     ("garbage", "metrics.jsonl: line 2 is not valid JSON"),
     ("half_line", "metrics.jsonl: line 3 is a half-written last line"),
@@ -179,6 +182,7 @@ def test_resume_and_eval_refuse_damaged_metrics(capsys, run, damage, match):
                 run)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("content, match", [
     (lambda t: t[:len(t) // 2], "config.json: not valid JSON"),
     (lambda t: "", "config.json: empty"),
@@ -192,6 +196,7 @@ def test_resume_and_eval_refuse_a_damaged_config(capsys, run, content, match):
     refused(capsys, eval_cli.main, [str(run), "--memory"], match, run)
 
 
+@pytest.mark.slow
 def test_uof_and_gam_refuse_damaged_files_and_paths(capsys, tmp_path):
     """The UOF / HAC and GAM command lines: a truncated config.json, a truncated checkpoint
     and a damaged metrics.json are named; --out a regular file is refused. (The task is built
@@ -225,6 +230,7 @@ def test_uof_and_gam_refuse_damaged_files_and_paths(capsys, tmp_path):
             "metrics.json: not valid JSON", gam)
 
 
+@pytest.mark.slow
 def test_bad_paths_and_limits(capsys, run, tmp_path):
     """--out a regular file (or under one); a ring smaller than one cycle's episodes (each slot
     written at most once per insert); --resume to fewer epochs than done is refused, to as many
@@ -331,6 +337,7 @@ def _kill_when(proc, ready, fast=lambda: True, timeout=300.0):
     return False
 
 
+@pytest.mark.slow
 def test_sigkill_during_a_checkpoint_write_and_an_epoch_then_resume_is_exact(done_run, tmp_path):
     """A run killed while writing its epoch-2 checkpoint (its temporary file on disk) keeps
     the epoch-1 checkpoint whole; resumed and killed again at a random moment of its next

@@ -28,6 +28,7 @@ def episodes(env):
     return render.rollout_states(env, n_episodes=E, policy="scripted")
 
 
+@pytest.mark.slow
 def test_scripted_rollout_states(env, episodes):
     m = env.mj_model
     assert episodes.qpos.shape == (T + 1, E, m.nq)
@@ -41,6 +42,7 @@ def test_scripted_rollout_states(env, episodes):
         render.rollout_states(env, policy="random")
 
 
+@pytest.mark.slow
 def test_render_frames_and_gif(env, episodes, tmp_path):
     m = env.mj_model
     markers = render.goal_markers(env, episodes.goal[0])
@@ -86,6 +88,8 @@ def test_video_refuses_non_mjx_runs_before_compiling(capsys):
     assert time.time() - t < 30
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("render_video")   # no shared fixture: a group of its own
 def test_video_of_a_trained_run(tmp_path, capsys):
     run = tmp_path / "run"
     train = subprocess.run(

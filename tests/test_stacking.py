@@ -25,6 +25,8 @@ RBS = (0.015, 0.035)
 ROLLED = {"task3_rbs": ("uof_task3", {"random_block_half": RBS}, 24),
           "task4": ("uof_task4", {}, 8), "pyramid_yaw": ("uof_pyramid", {"rotation": True}, 8)}
 YAW_STEPS = 4  # the even envs command yaw a[3] = 0.5 (45°) for the first steps
+#: every test here compiles an MJX program or reads its results: not in -m "not slow"
+pytestmark = pytest.mark.slow
 
 
 @functools.cache
