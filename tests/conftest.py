@@ -26,11 +26,18 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 # ---- scheduling over the two xdist workers (pyproject: --dist loadgroup --no-loadscope-reorder)
 import pytest  # noqa: E402
 
-#: measured seconds per xdist group (a test file, or a test a file sends off on its own with
-#: ``@pytest.mark.xdist_group(NAME)``) in a cold-cache run of the suite: the heaviest groups
-#: are handed out first, so that no worker starts a long group when the other is nearly done.
-#: A group missing here counts as 0 s (it goes last).
-GROUP_SECONDS = {}
+#: seconds per xdist group (a test file, or a test a file sends off on its own with
+#: ``@pytest.mark.xdist_group(NAME)``) in a cold-cache run of the suite on a 2-core machine
+#: shared with other jobs (≈ 3× CI's times; only their order matters): the heaviest groups are
+#: handed out first, so that no worker starts a long group when the other is nearly done. The
+#: first seven were measured; the MJX task files and the trained-run video are estimates. A group
+#: missing here counts as 0 s (the groups go last, by name).
+GROUP_SECONDS = {
+    "cli_uof": 660, "cli_hac": 350, "cli_benches": 330, "test_uof": 240, "test_reliability": 225,
+    "test_cli": 220, "test_gam_pipeline": 190,
+    "render_video": 250, "test_stacking": 180, "test_chest": 150, "test_blocks": 150,
+    "test_hook_manip": 150, "test_grasping": 150, "test_hooks": 120, "test_loop": 120,
+}
 
 
 def _group(item):
