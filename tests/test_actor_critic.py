@@ -150,6 +150,7 @@ def test_runs_vmapped_in_the_loop(name):
     assert not np.allclose(p[0], p[1])  # members start from their own keys
 
 
+@pytest.mark.slow
 def test_sac_delayed_actor_blocks_match_the_per_step_rule():
     """The loop's blocks of ``delay`` steps (actor pass only on the first, chosen at trace
     time) give the same training as deciding ``steps % delay == 0`` inside every step."""
@@ -169,6 +170,7 @@ def test_sac_delayed_actor_blocks_match_the_per_step_rule():
                                    rtol=1e-4, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_presampled_batches_train_as_per_update_draws():
     """Drawing a cycle's mini-batches in one batched call before the updates (the default)
     trains exactly as drawing one per update: the buffer is fixed during the update phase and

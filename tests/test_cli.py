@@ -97,6 +97,7 @@ def test_uof_bad_input(capsys, argv, match):
     fails(capsys, argv, match)
 
 
+@pytest.mark.slow
 def test_uof_physics_options_reach_the_env():
     from mjxa2 import cli, cli_uof
 
@@ -122,6 +123,7 @@ def test_uof_physics_options_reach_the_env():
     assert cli.make_env(config).scene.solver_loop == "fixed"
 
 
+@pytest.mark.slow
 def test_uof_goal_and_row_rules_are_member_parameters():
     """The three task-1 rules (sampled goals without / with trivial-segment rows, the end goal
     only) as grid points of one program; the flags set the base point (trivial rows,
@@ -156,6 +158,7 @@ def test_uof_goal_and_row_rules_are_member_parameters():
     assert cli_uof.build(flat, env)[3].sample_by == "transitions"
 
 
+@pytest.mark.slow
 def test_physics_options_reach_the_env_and_its_saved_config():
     """--substeps keeps the 0.04 s control period; eval.py rebuilds the same scene from config."""
     import dataclasses

@@ -116,6 +116,7 @@ def test_rollout_freezes_a_faulted_env_at_its_last_good_state():
         ro.obs[i, fault_at[i]], ro.obs[i, fault_at[i]:].shape))
 
 
+@pytest.mark.slow
 def test_faulted_episodes_are_counted_and_dropped():
     env = FaultyPoint()
     ts, ms = run(env)
@@ -153,6 +154,7 @@ def test_fault_free_run_reports_no_fault():
     assert int(ms[0]["env_steps"][0]) == CFG.cycles * CFG.episodes * FaultyPoint.episode_length
 
 
+@pytest.mark.slow
 def test_all_faulted_training_carries_on_and_evaluation_fails():
     """Every episode breaks on its second step, after reaching every goal on its first: no
     row ever enters the buffer, so no gradient step is taken, and every test is a failure."""
@@ -181,6 +183,7 @@ class FarGoalPoint(FaultyPoint):
         return self._state(p)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("subgoal_eval", loop.SUBGOAL_EVALS)
 def test_direct_tests_give_each_subgoal_alone(subgoal_eval):
     """A policy that walks to whatever goal it is given: the waypoint given alone is reached
@@ -225,6 +228,7 @@ class KickPoint(FarGoalPoint):
         return self._state(q.replace(pos=jnp.where(at, away, q.pos))).replace(reward=nxt.reward)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kick", [False, True])
 def test_authors_success_needs_the_goal_on_three_steps(kick):
     """The authors' test success (the goal achieved on ≥ 3 steps): a walker that holds the

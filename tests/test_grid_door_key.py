@@ -94,6 +94,7 @@ def test_subgoal_chain_key_door_goal(env):
     assert int(env.shortest_path_length(s)) == len(actions)  # the scripted path is optimal
 
 
+@pytest.mark.slow
 def test_oracle_cap_matches_authors_bfs():
     """The authors' BFS found 99 % / 82 % / 78 % of their test episodes solvable in
     40 / 50 / 70 steps (original-code-notes.md); ours, on 500 episodes each."""

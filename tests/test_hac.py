@@ -48,6 +48,10 @@ def test_segment_transitions_hindsight_action_goal_and_penalty():
     assert r[2, 0] == -6.0 and float(np.asarray(tr.discount).reshape(3, T)[2, 0]) == 0.0
 
 
+import pytest  # noqa: E402  (here, not above: the marker alone needs it)
+
+
+@pytest.mark.slow
 def test_hac_trains_both_levels_on_the_toy_task(tmp_path):
     env = _toy()
     task = uof.chain_task(env)

@@ -83,6 +83,7 @@ def test_resume_keeps_the_recorded_physics():
     assert cli.keep_recorded_impl(new(), {"task": "chest_push"}, "warp") == new()
 
 
+@pytest.mark.slow
 def test_make_env_sizes_warp_data_for_the_run():
     config = {"task": "block_stack", "members": [{}] * 3,
               "run": {"episodes": 16, "test_episodes": 30},

@@ -220,6 +220,7 @@ def test_a_test_episode_that_faults_after_its_goal_fails():
     assert float(m["low_success"]) == 0.0 and float(m["low_success_by_goal"][1]) == 0.0
 
 
+@pytest.mark.slow
 def test_parallel_training_learns_both_levels_on_the_toy_task(tmp_path):
     env, task, low, high = _setup(None)
     cfg = uof.UOFConfig(cycles=10, episodes=8, low_updates=20, high_updates=20,
@@ -460,6 +461,7 @@ def test_reaching_the_low_level_goal_ends_the_target(her):
         assert (d[r != 0] == 1).all()
 
 
+@pytest.mark.slow
 def test_the_time_limit_ends_the_high_level_target():
     """The authors store ``1 − time_done`` as the high-level bootstrap mask: each training
     episode's last step does not bootstrap; ``high_time_limit_terminal=False`` (the rule
@@ -514,6 +516,7 @@ def test_evaluation_reports_the_high_level_values_at_the_reset_states():
     assert not np.allclose(m["q_s0_end"], [-4.0, -7.0])
 
 
+@pytest.mark.slow
 def test_uof_cli_value_rules_default_to_the_authors_and_old_configs_keep_theirs(capsys):
     """Clips: high −50 (``HIGH_LEVEL_CLIP_VALUE``), low −T (``-self.training_time_steps``; 40
     on task 4, where a fixed −25 clipped before); a config written without the rule keys
@@ -557,6 +560,7 @@ def test_uof_cli_value_rules_default_to_the_authors_and_old_configs_keep_theirs(
     assert e.value.code == 2
 
 
+@pytest.mark.slow
 def test_a_toy_run_under_the_authors_rules_resumes_bitwise(tmp_path):
     """An epoch after a checkpoint restore equals the straight run's, leaf for leaf."""
     env, task, low, high = _setup(None)
