@@ -131,6 +131,7 @@ class PointChain(GoalEnv):
         return jnp.stack([state.pipeline_state.waypoint, state.pipeline_state.goal])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["ddpg", "sac"])
 def test_runs_vmapped_in_the_loop(name):
     """Several members (seeds × variants) in one program; once hung in the twin critics'

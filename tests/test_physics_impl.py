@@ -95,6 +95,7 @@ def test_make_env_sizes_warp_data_for_the_run():
 
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not scene.warp_available(), reason="needs warp-lang")
 def test_warp_overflow_is_detected_and_faults_the_world():
     """A contact pool sized for one world, stepped with eight: the worlds that found no room

@@ -299,6 +299,7 @@ def _two_outcome_task(env):
                           lambda s: s.info["outcome"])
 
 
+@pytest.mark.slow
 def test_separated_high_level_policies_keep_one_buffer_per_outcome_and_learn():
     env = PointTwoOutcomes()
     task = _two_outcome_task(env)
