@@ -97,6 +97,7 @@ def test_uof_bad_input(capsys, argv, match):
     fails(capsys, argv, match)
 
 
+@pytest.mark.slow
 def test_uof_physics_options_reach_the_env():
     from mjxa2.cli import common as cli, uof as cli_uof
 
@@ -122,6 +123,7 @@ def test_uof_physics_options_reach_the_env():
     assert cli.make_env(config).scene.solver_loop == "fixed"
 
 
+@pytest.mark.slow
 def test_uof_goal_and_row_rules_are_member_parameters():
     """The three task-1 rules (sampled goals without / with trivial-segment rows, the end goal
     only) as grid points of one program; the flags set the base point (trivial rows,
@@ -156,6 +158,7 @@ def test_uof_goal_and_row_rules_are_member_parameters():
     assert cli_uof.build(flat, env)[3].sample_by == "transitions"
 
 
+@pytest.mark.slow
 def test_physics_options_reach_the_env_and_its_saved_config():
     """--substeps keeps the 0.04 s control period; eval.py rebuilds the same scene from config."""
     import dataclasses
@@ -193,6 +196,7 @@ def test_out_and_resume_errors(capsys, tmp_path):
     fails(capsys, ["--out", str(run)], "already holds a run")
 
 
+@pytest.mark.slow
 def test_bad_input_exits_before_compiling():
     t = time.time()
     r = subprocess.run([sys.executable, str(ROOT / "train.py"), "--variant", "nope"],
@@ -205,6 +209,7 @@ def strip(rows):
     return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
 
 
+@pytest.mark.slow
 def test_resume_matches_straight_run(tmp_path, capsys, monkeypatch):
     from mjxa2.core import checkpoint, metrics
 
@@ -345,6 +350,8 @@ def test_a_signal_during_a_checkpoint_save_lets_the_save_finish(tmp_path, monkey
         stop._handle(None, None)
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("cli_uof")   # the longest test: a worker of its own
 def test_uof_run_stops_at_its_time_limit_and_resumes(tmp_path, capsys):
     """The UOF command line's loop end to end: a run whose time limit allows one epoch saves a
     checkpoint after it and stops; --resume continues it to its last epoch; --also adds a
@@ -396,6 +403,8 @@ def test_uof_run_stops_at_its_time_limit_and_resumes(tmp_path, capsys):
         assert e.value.code == 2 and match in capsys.readouterr().err
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("cli_hac")
 def test_hac_run_reports_the_every_goal_tests(tmp_path, capsys):
     """``train.py hac`` end to end on task 1 (one tiny epoch): its tests of every subtask's
     goal (⌈2 / 3⌉ = 1 episode per goal) reach the epoch line and metrics.jsonl; eval.py
@@ -422,6 +431,7 @@ def test_hac_run_reports_the_every_goal_tests(tmp_path, capsys):
     assert np.asarray(res["success_by_goal"]).shape == (1, 3)
 
 
+@pytest.mark.slow
 def test_also_adds_grid_points_to_one_program(tmp_path, capsys):
     """--also: Fig. 4.9's variants and an η ablation as one program; a point given twice runs
     once; eval.py --select picks the ablation's curves out of the run."""
@@ -481,6 +491,8 @@ def test_eval_table_names_every_grid_point(tmp_path, capsys):
     assert [r.split()[-1] for r in rows] == ["0.12"] + ["-"] * 5   # authors' setting only τ_S 0.3
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("cli_benches")
 def test_throughput_bench_runs(tmp_path):
     r = subprocess.run([sys.executable, str(ROOT / "bench" / "gdk_throughput.py"), "--smoke",
                         "--envs", "1,16", "--seeds", "1,2", "--out", str(tmp_path)],
@@ -492,6 +504,8 @@ def test_throughput_bench_runs(tmp_path):
     assert all(l["env_steps_per_s"] > 0 for l in res["loop"])
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("cli_benches")
 def test_mjx_benches_run(tmp_path, capsys):
     """env_throughput on a tiny batch: the records it promises; train_throughput's and
     gam_throughput's input checks (in this process: each is refused before any compilation)
@@ -541,6 +555,7 @@ def test_eval_draws_one_panel_per_run(tmp_path, capsys):
     assert "needs --panels" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_fig4_9_manipulation_script_resumes_in_chunks(tmp_path):
     """The GPU script's back-to-back calls: the second call continues the run to EPOCHS (the
     mechanics are task-independent: GridDoorKey keeps the test cheap); GRID replaces the

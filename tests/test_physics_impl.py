@@ -34,6 +34,7 @@ def test_where_batch_takes_shared_leaves_from_new():
     np.testing.assert_array_equal(out["shared"], new["shared"])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("task", GRIPPER_TASKS)
 def test_physics_capacity_bounds_every_contact_mjx_can_make(task):
     """MJX-JAX allocates a slot for every contact its collision functions can return and a
@@ -49,6 +50,7 @@ def test_warp_capacity_bits_leave_out_the_iteration_caps():
     assert scene.WARP_CAPACITY_OVERFLOWS == (1 << 12) - 1 - (1 << 9) - (1 << 10)
 
 
+@pytest.mark.slow
 def test_impl_option_is_checked_and_resolved():
     assert scene.resolve_impl("jax") == "jax"
     assert scene.resolve_impl("auto") == ("warp" if jax.default_backend() == "gpu"
@@ -81,6 +83,7 @@ def test_resume_keeps_the_recorded_physics():
     assert runner.keep_recorded_impl(new(), {"task": "chest_push"}, "warp") == new()
 
 
+@pytest.mark.slow
 def test_make_env_sizes_warp_data_for_the_run():
     config = {"task": "block_stack", "members": [{}] * 3,
               "run": {"episodes": 16, "test_episodes": 30},
@@ -92,6 +95,7 @@ def test_make_env_sizes_warp_data_for_the_run():
 
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not scene.warp_available(), reason="needs warp-lang")
 def test_warp_overflow_is_detected_and_faults_the_world():
     """A contact pool sized for one world, stepped with eight: the worlds that found no room
