@@ -9,6 +9,8 @@ from envs_mjx.hooks import tasks as hook_tasks
 from envs_mjx.hooks.hook_manip import HookManip, ManipConfig
 from envs_mjx.hooks.hook_scene import TASKS, HookConfig
 
+pytestmark = pytest.mark.slow   # MJX models of every task / MuJoCo Warp kernels
+
 
 @pytest.mark.parametrize("name", envs_mjx.names())
 def test_make_builds_every_registered_task(name):

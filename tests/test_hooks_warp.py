@@ -20,6 +20,8 @@ from envs_mjx.hooks import hook_manip as hm
 from envs_mjx.hooks import hook_scene as hooks
 from mjxa2.gam import data as gam_data
 
+pytestmark = pytest.mark.slow   # MJX models of every task / MuJoCo Warp kernels
+
 R = np.sqrt(0.5)
 FLAT = np.array([R, -R, 0.0, 0.0])
 INVERTED = np.array([0.0, 1.0, 0.0, 0.0])
