@@ -350,8 +350,10 @@ def test_sigkill_during_a_checkpoint_write_and_an_epoch_then_resume_is_exact(don
     run = tmp_path / "killed"
     tmp = run / (checkpoint.CHECKPOINT + ".tmp")
     proc = _start(run, EPOCHS, False)
-    # the second save: a checkpoint exists and its successor is being written
-    caught = _kill_when(proc, lambda: tmp.exists() and (run / checkpoint.CHECKPOINT).exists(),
+    # the second save: a checkpoint exists and its successor is being written (the checkpoint is
+    # looked at first: a temporary file seen before it could be the first save's, renamed between
+    # the two looks)
+    caught = _kill_when(proc, lambda: (run / checkpoint.CHECKPOINT).exists() and tmp.exists(),
                         fast=lambda: (run / checkpoint.CHECKPOINT).exists())
     assert caught, f"the run ended before its second checkpoint write: {proc.stderr.read()[-2000:]}"
     assert checkpoint.read_checkpoint_meta(run)["epoch"] == 1      # the old checkpoint, whole
