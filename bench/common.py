@@ -33,6 +33,11 @@ def timed_epochs(env, agent, cfg: loop.RunConfig, seeds: int, epochs: int = 1) -
             "env_steps": int(np.sum(ts.env_steps)) - steps0}
 
 
+def choice_error(what: str, value: str, valid) -> str | None:
+    """The one-line error of a bench's bad choice (``unknown task 'x'; valid: a, b``), else None."""
+    return None if value in valid else f"unknown {what} {value!r}; valid: {', '.join(valid)}"
+
+
 def best_of(fn, args, reps: int = 3) -> float:
     """Seconds of the fastest of ``reps`` calls of ``fn(*args)`` after a first (compiling) one."""
     jax.block_until_ready(fn(*args))

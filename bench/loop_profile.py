@@ -44,7 +44,7 @@ import numpy as np  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
 import envs_mjx  # noqa: E402
-from bench.common import best_of, card_name, commit, with_impl  # noqa: E402
+from bench.common import best_of, card_name, choice_error, commit, with_impl  # noqa: E402
 from envs_mjx.gripper import scene  # noqa: E402
 from mjxa2.a2 import demos as a2, loop, sweep  # noqa: E402
 from mjxa2 import agents  # noqa: E402
@@ -135,11 +135,9 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
     p.add_argument("--smoke", action="store_true", help="tiny schedule (a check, not a number)")
     a = p.parse_args(argv)
-    if a.task not in TASKS:
-        print(f"unknown task {a.task!r}; valid: {', '.join(TASKS)}", file=sys.stderr)
-        return 2
-    if a.agent not in ("ddpg", "sac"):
-        print(f"unknown agent {a.agent!r}; valid: ddpg, sac", file=sys.stderr)
+    err = choice_error("task", a.task, TASKS) or choice_error("agent", a.agent, ("ddpg", "sac"))
+    if err:
+        print(err, file=sys.stderr)
         return 2
     try:
         impl = scene.resolve_impl(a.impl)

@@ -35,7 +35,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs_mjx  # noqa: E402
-from bench.common import commit, timed_epochs, with_impl  # noqa: E402
+from bench.common import choice_error, commit, timed_epochs, with_impl  # noqa: E402
 from mjxa2 import agents  # noqa: E402
 from mjxa2.cli import common as cli  # noqa: E402
 from mjxa2.a2 import loop  # noqa: E402
@@ -88,11 +88,9 @@ def main(argv=None) -> int:
                    help="draw each update's mini-batch inside the update scan (RunConfig.presample)")
     p.add_argument("--impl", default="jax", help="physics: jax | warp | auto")
     a = p.parse_args(argv)
-    if a.task not in THESIS_EPOCHS:
-        print(f"unknown task {a.task!r}; valid: {', '.join(THESIS_EPOCHS)}", file=sys.stderr)
-        return 2
-    if a.agent not in ("ddpg", "sac"):
-        print(f"unknown agent {a.agent!r}; valid: ddpg, sac", file=sys.stderr)
+    err = choice_error("task", a.task, THESIS_EPOCHS) or choice_error("agent", a.agent, ("ddpg", "sac"))
+    if err:
+        print(err, file=sys.stderr)
         return 2
     from envs_mjx.gripper import scene
     try:
