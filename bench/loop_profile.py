@@ -19,9 +19,10 @@ first, then timed (best of 3):
   the 640 updates), and ``cycle_s`` − ``rollout`` the updates with the buffer's work.
 
 The differences between rows say what each layer costs per control step. ``--trace DIR`` also
-records a ``jax.profiler`` trace of one ``epoch_2_cycles`` call and adds the device time summed per
-kernel name (the 25 largest) from its Perfetto file, with the device's busy time against the
-call's wall time (a gap there is launch and host latency, not compute).
+records a ``jax.profiler`` trace of one ``rollout`` and one ``epoch_2_cycles`` call (in DIR/<name>)
+and adds, for each, the device time summed per kernel name (the 25 largest) and per kind of
+kernel (MuJoCo Warp's, matrix products, copies, XLA's own), the kernel count, and the device's
+busy time against the traced span (a gap there is launch and host latency, not compute).
 Writes ``loop_profile_<task>_<agent>_<seeds>seeds_<impl>_<card>.json``.
 """
 
@@ -98,6 +99,18 @@ def programs(env, agent, cfg: loop.RunConfig, seeds: int):
     return progs
 
 
+KERNEL_KINDS = (("warp", ("cuda_kernel_forward", "cuda_kernel_backward", "wp_")),
+                ("matmul", ("gemm", "cutlass", "xmma", "cublas", "gemv")),
+                ("copy", ("memcpy", "memset", "copy")))
+
+
+def kernel_kind(name: str) -> str:
+    """The kind of a device kernel by its name: ``warp`` (MuJoCo Warp's), ``matmul``, ``copy``
+    or ``xla`` (XLA's own fusions, reductions, sorts, …)."""
+    low = name.lower()
+    return next((k for k, keys in KERNEL_KINDS if any(x in low for x in keys)), "xla")
+
+
 def device_time(trace_dir: Path, top: int = 25) -> dict:
     """Summed device time per kernel name of a Perfetto trace written by ``jax.profiler``."""
     files = sorted(trace_dir.rglob("*.trace.json.gz"))
@@ -118,9 +131,14 @@ def device_time(trace_dir: Path, top: int = 25) -> dict:
         t0, t1 = min(t0, e["ts"]), max(t1, e["ts"] + e.get("dur", 0.0))
     busy = sum(per_kernel.values())
     rows = sorted(per_kernel, key=per_kernel.get, reverse=True)[:top]
+    kinds: dict[str, list] = defaultdict(lambda: [0.0, 0])
+    for n, us in per_kernel.items():
+        kinds[kernel_kind(n)][0] += us / 1e3
+        kinds[kernel_kind(n)][1] += count[n]
     return {"processes": sorted(names.get(p, str(p)) for p in (device or names)),
             "events": int(sum(count.values())), "busy_ms": round(busy / 1e3, 3),
             "span_ms": round((t1 - t0) / 1e3, 3) if busy else 0.0,
+            "kinds": {k: {"ms": round(v[0], 3), "calls": v[1]} for k, v in sorted(kinds.items())},
             "kernels": [{"name": n[:120], "ms": round(per_kernel[n] / 1e3, 3),
                          "calls": count[n]} for n in rows]}
 
@@ -171,13 +189,15 @@ def main(argv=None) -> int:
               "cycle_s": round(rows["epoch_2_cycles"] - rows["epoch_1_cycles"], 4)}
     result["updates_and_buffer_s"] = round(result["cycle_s"] - rows["rollout"], 4)
     if a.trace:
-        fn, args = progs["epoch_2_cycles"]
-        trace_dir = Path(a.trace)
-        with jax.profiler.trace(str(trace_dir), create_perfetto_trace=True):
-            t = time.perf_counter()
-            jax.block_until_ready(fn(*args))
-            result["traced_cycle_s"] = round(time.perf_counter() - t, 4)
-        result["trace"] = device_time(trace_dir)
+        result["trace"] = {}
+        for name in ("rollout", "epoch_2_cycles"):
+            fn, args = progs[name]
+            trace_dir = Path(a.trace) / name
+            with jax.profiler.trace(str(trace_dir), create_perfetto_trace=True):
+                t = time.perf_counter()
+                jax.block_until_ready(fn(*args))
+                wall = time.perf_counter() - t
+            result["trace"][name] = dict(device_time(trace_dir), traced_wall_s=round(wall, 4))
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"loop_profile_{a.task}_{a.agent}_{a.seeds}seeds_{impl}_{card_name()}.json"
