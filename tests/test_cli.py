@@ -131,6 +131,7 @@ def test_uof_goal_and_row_rules_are_member_parameters():
     configs written before
     the rules were per member read as the code that wrote them."""
     from mjxa2.cli import uof as cli_uof
+    from mjxa2.uof import runs
 
     parse = lambda argv: cli_uof.validate(cli_uof.build_parser().parse_args(argv))
     config = parse(["--grid", "trivial=0,1", "--also", "sample=0", "--seeds", "2"])
@@ -138,7 +139,7 @@ def test_uof_goal_and_row_rules_are_member_parameters():
         (0, True, False), (1, True, False), (0, True, True), (1, True, True),
         (0, False, True), (1, False, True)]
     assert "sample_goals" not in config["run"]
-    hp = cli_uof.member_params(config, 0)
+    hp = runs.member_params(config, 0)
     np.testing.assert_array_equal(hp.sample_goals, [1, 1, 1, 1, 0, 0])
     np.testing.assert_array_equal(hp.trivial_rows, [0, 0, 1, 1, 1, 1])
     assert config["run"]["sample_by"] == "rows"
@@ -148,14 +149,14 @@ def test_uof_goal_and_row_rules_are_member_parameters():
     assert (m["sample"], m["trivial"]) == (False, False)
     old = {**config, "members": [{"seed": 0, "demo": 0.75, "ae": True}]}
     for run, sample in (({}, 0), ({"sample_goals": True}, 1)):      # configs without / with it
-        hp = cli_uof.member_params({**old, "run": run}, 0)
+        hp = runs.member_params({**old, "run": run}, 0)
         assert (float(hp.sample_goals[0]), float(hp.trivial_rows[0])) == (sample, 0)
     import envs_mjx                       # and configs without sample_by batch by option segment
     env = envs_mjx.make("uof_task1")
     legacy = {k: v for k, v in config["run"].items() if k != "sample_by"}
-    assert cli_uof.build({**config, "run": legacy}, env)[3].sample_by == "rows"
+    assert runs.from_config({**config, "run": legacy}, env)[3].sample_by == "rows"
     flat = parse(["--sample-by", "transitions"])
-    assert cli_uof.build(flat, env)[3].sample_by == "transitions"
+    assert runs.from_config(flat, env)[3].sample_by == "transitions"
 
 
 @pytest.mark.slow

@@ -526,10 +526,11 @@ def test_uof_cli_value_rules_default_to_the_authors_and_old_configs_keep_theirs(
     builds the rules it ran with (high −T, low −25, HER future, bootstrap at goals and the time
     limit, online nets). Bad values exit with code 2 and one line."""
     from mjxa2.cli import common as cli, uof as cli_uof
+    from mjxa2.uof import runs
 
     config = cli_uof.validate(cli_uof.build_parser().parse_args(["--task", "4"]))
     env = cli.make_env(config)
-    _, low, high, cfg, _ = cli_uof.build(config, env)
+    _, low, high, cfg, _ = runs.from_config(config, env)
     assert env.episode_length == 40
     assert low.config.value_clip == (-40.0, 0.0) and high.config.value_clip == (-50.0, 0.0)
     assert (cfg.low_her, cfg.low_goal_terminal, cfg.high_time_limit_terminal,
@@ -537,13 +538,13 @@ def test_uof_cli_value_rules_default_to_the_authors_and_old_configs_keep_theirs(
     old = dict(config, run={k: v for k, v in config["run"].items() if k not in (
         "low_her", "low_goal_terminal", "high_time_limit_terminal", "act_with_targets")})
     del old["high_clip"], old["low_clip"]
-    _, low, high, cfg, _ = cli_uof.build(old, env)
+    _, low, high, cfg, _ = runs.from_config(old, env)
     assert low.config.value_clip == (-25.0, 0.0) and high.config.value_clip == (-40.0, 0.0)
     assert (cfg.low_her, cfg.low_goal_terminal, cfg.high_time_limit_terminal,
             cfg.act_with_targets) == ("future", False, False, False)
     flags = ["--task", "4", "--high-clip", "T", "--low-clip", "25", "--low-her", "future",
              "--low-goal-bootstrap", "--high-time-limit-bootstrap", "--act-online"]
-    _, low, high, cfg, _ = cli_uof.build(
+    _, low, high, cfg, _ = runs.from_config(
         cli_uof.validate(cli_uof.build_parser().parse_args(flags)), env)
     assert low.config.value_clip == (-25.0, 0.0) and high.config.value_clip == (-40.0, 0.0)
     assert (cfg.low_her, cfg.low_goal_terminal, cfg.high_time_limit_terminal,

@@ -158,8 +158,8 @@ def main(argv=None) -> int:
     import eval as ev
     import jax
     import jax.numpy as jnp
-    from mjxa2.cli import common as cli, uof as cli_uof
-    from mjxa2.uof import framework as uof
+    from mjxa2.cli import common as cli
+    from mjxa2.uof import framework as uof, runs
     from uof_place_physics import physics, setting_of
 
     try:
@@ -173,7 +173,7 @@ def main(argv=None) -> int:
     setting = args.physics or setting_of(trained)
     if args.physics is not None:
         env = cli.make_env({"task": cfg["task"], "physics": other})
-        task, low, high, _, _ = cli_uof.build(cfg, env)
+        task, low, high, _, _ = runs.from_config(cfg, env)
     place = next(i for i, name in enumerate(env.subtask_names) if name.startswith("place"))
     block = int(env._block[place])
     rollout = jax.jit(uof.make_rollout(task, low, high, env.episode_length, False))

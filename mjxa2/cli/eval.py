@@ -191,14 +191,14 @@ def run_env(cfg: dict):
 def load_uof_run(run: Path):
     """A UOF run's checkpoint for a probe: ``(cfg, env, state, task, low, high, loop_cfg)``,
     the persistent compilation cache on."""
-    from mjxa2.cli import uof as cli_uof
     from mjxa2.core import checkpoint, runfiles
+    from mjxa2.uof import runs
 
     cli.use_compilation_cache()
     cfg = runfiles.load_config(run)
     env = run_env(cfg)
-    state = checkpoint.load_checkpoint(run, cli_uof.template(cfg, env))
-    task, low, high, ucfg, _ = cli_uof.build(cfg, env)
+    state = checkpoint.load_checkpoint(run, runs.checkpoint_template(cfg, env))
+    task, low, high, ucfg, _ = runs.from_config(cfg, env)
     return cfg, env, state, task, low, high, ucfg
 
 
@@ -215,13 +215,13 @@ def test_on(args) -> int:
     checkpoint on another stacking task of the same shapes, without further training — thesis
     5.5.4's zero-shot test of the task 1 / 2 agents on RBS 1 / 2 (random block sizes). Prints
     success per member and writes ``RUN/test_on_<task>.json``."""
-    from mjxa2.cli import uof as cli_uof
     from mjxa2.core import checkpoint, metrics, runfiles
+    from mjxa2.uof import runs
 
     import envs_mjx
-    target = cli_uof.task_name(args.test_on)
+    target = runs.task_name(args.test_on)
     if target is None:
-        fail(f"unknown --test-on task {args.test_on!r}; valid: {cli_uof.VALID_TASKS}")
+        fail(f"unknown --test-on task {args.test_on!r}; valid: {runs.VALID_TASKS}")
     if args.test_episodes is not None and args.test_episodes < 1:
         fail(f"--test-episodes must be >= 1, got {args.test_episodes}")
     test_env, jobs = envs_mjx.make(target), []
@@ -234,10 +234,9 @@ def test_on(args) -> int:
         if not checkpoint.has_checkpoint(run):
             fail(f"--test-on: {run} has no checkpoint ({checkpoint.CHECKPOINT}) to load the policies from")
         env = run_env(cfg)
-        check_checkpoint(run, cli_uof.template(cfg, env))
+        check_checkpoint(run, runs.checkpoint_template(cfg, env))
         if not _same_shapes(env, test_env):
-            valid = [t.removeprefix("uof_").removeprefix("task") for t in cli_uof.TASKS
-                     if _same_shapes(env, envs_mjx.make(t))]
+            valid = [runs.task_arg(t) for t in runs.TASKS if _same_shapes(env, envs_mjx.make(t))]
             fail(f"--test-on {args.test_on}: its shapes, subtasks or outcomes differ from {cfg['task']}'s "
                  f"(the task of {run}); valid: {', '.join(valid)}")
         jobs.append((run, cfg, env))
@@ -247,10 +246,10 @@ def test_on(args) -> int:
 
     from mjxa2.uof import hac, framework as uof
     for run, cfg, env in jobs:
-        state = checkpoint.load_checkpoint(run, cli_uof.template(cfg, env))
+        state = checkpoint.load_checkpoint(run, runs.checkpoint_template(cfg, env))
         n = args.test_episodes or cfg["run"]["test_episodes"]
-        task, low, high, ucfg, _ = cli_uof.build(dict(cfg, run=dict(cfg["run"], test_episodes=n)),
-                                                 test_env)
+        task, low, high, ucfg, _ = runs.from_config(
+            dict(cfg, run=dict(cfg["run"], test_episodes=n)), test_env)
         loop = hac if cfg["experiment"] == "hac" else uof
         evaluate = jax.jit(jax.vmap(loop.make_evaluate(task, low, high, ucfg)))
         members = cfg["members"]
@@ -362,10 +361,10 @@ def memory(args) -> int:
         n = len(cfg["members"])
         one = lambda tree: jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), tree)
         if cfg.get("experiment") in ("uof", "hac"):
-            from mjxa2.cli import uof as cli_uof
-            st = one(cli_uof.template(cfg, env))
+            from mjxa2.uof import runs
+            st = one(runs.checkpoint_template(cfg, env))
             high = ("high level (DDPG, subgoals)" if cfg["experiment"] == "hac" else
-                    "high level (separated Qs)" if cli_uof.cfg_sep(cfg) else
+                    "high level (separated Qs)" if runs.separated(cfg) else
                     "high level (universal Q)")
             low = "low level (DDPG)" if cfg["experiment"] == "hac" else "low level (universal option)"
             entries = {low: {"params": st.low, "replay": st.low_buffer},

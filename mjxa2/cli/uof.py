@@ -35,15 +35,13 @@ import dataclasses
 import json
 
 from mjxa2.cli import common as cli, flags, runner
+from mjxa2.uof import runs
 from mjxa2.uof.hac import HACConfig
 from mjxa2.uof.framework import UOFConfig
 
 #: task → epochs of the authors' code (original-code-notes.md)
 THESIS_EPOCHS = {"uof_task1": 301, "uof_task2": 801, "uof_task3": 1001, "uof_task4": 1501,
                  "uof_pyramid": 2001, "uof_rotation": 301}
-TASKS = ("uof_task1", "uof_task2", "uof_task3", "uof_task4", "uof_pyramid", "uof_rotation",
-         "uof_rbs1", "uof_rbs2")
-VALID_TASKS = "1, 2, 3, 4, pyramid, rotation, rbs1, rbs2"
 GRID = ("demo", "ae", "sample", "trivial")
 SWITCHES = ("ae", "sample", "trivial")   # grid names whose values are 0 or 1
 #: the UOFConfig fields a command line sets, and their options where not ``--kebab-name``
@@ -59,12 +57,6 @@ HAC_SKIPS = ("sample_by", "high_time_limit_terminal")
 
 def fail(message: str):
     cli.fail("train.py", message)
-
-
-def task_name(arg: str) -> str | None:
-    """``1`` / ``pyramid`` / ``uof_task1`` → the registered task name; None if unknown."""
-    name = arg if arg.startswith("uof_") else f"uof_task{arg}" if arg.isdigit() else f"uof_{arg}"
-    return name if name in TASKS else None
 
 
 def build_parser(experiment: str = "uof"):
@@ -141,9 +133,9 @@ def _clip(flag: str, value):
 def validate(args, experiment: str = "uof") -> dict:
     from mjxa2.core import replay
     from mjxa2.uof import framework as uof
-    task = task_name(args.task)
+    task = runs.task_name(args.task)
     if task is None:
-        fail(f"unknown task {args.task!r}; valid: {VALID_TASKS}")
+        fail(f"unknown task {args.task!r}; valid: {runs.VALID_TASKS}")
     if args.low_her not in uof.LOW_HERS:
         fail(f"unknown --low-her {args.low_her!r}; valid: {', '.join(uof.LOW_HERS)}")
     low_clip = _clip("--low-clip", args.low_clip)
@@ -213,71 +205,6 @@ def validate(args, experiment: str = "uof") -> dict:
             **({"physics": physics} if physics else {})}
 
 
-def cfg_sep(config: dict) -> bool:
-    return bool(config["run"].get("separated", False))
-
-
-def member_params(config: dict, phase: int):
-    import jax
-    import jax.numpy as jnp
-
-    from mjxa2.uof import framework as uof
-    # configs without per-member rules: the goal rule in "run" (absent: the end goal only);
-    # their trivial-row rule is not recorded (read as no rows)
-    legacy = config["run"].get("sample_goals", False)
-    hps = [uof.params(eta=m["demo"], tau_s=config["tau_s"], adaptive=m["ae"],
-                      mode=config["mode"], phase=phase, sample_goals=m.get("sample", legacy),
-                      trivial_rows=m.get("trivial", False))
-           for m in config["members"]]
-    return jax.tree.map(lambda *x: jnp.stack(x), *hps)
-
-
-def build(config: dict, env):
-    """The run's option task, low and high agents, loop config and ``vmapped`` constructor
-    (:func:`mjxa2.uof.framework.vmapped` or :func:`mjxa2.uof.hac.vmapped`) on ``env``, from its config."""
-    from mjxa2.uof import framework as uof
-    from mjxa2.agents import ddpg, giol
-
-    task = uof.option_task(env)
-    T = float(env.episode_length)
-    clip = lambda v: (-(T if v == "T" else float(v)), 0.0)
-    run = dict(config["run"])
-    # configs without these keys ran the rules that preceded them
-    for k, v in (("low_her", "future"), ("low_goal_terminal", False),
-                 ("act_with_targets", False), ("high_time_limit_terminal", False)):
-        run.setdefault(k, v)
-    if config["experiment"] == "hac":
-        run.pop("high_time_limit_terminal")
-    low = ddpg.make_ddpg(env.obs_size, env.goal_size, env.action_size,
-                         ddpg.DDPGConfig(tau=0.1, value_clip=clip(config.get("low_clip", 25.0))))
-    if config["experiment"] == "hac":
-        from mjxa2.uof import hac
-        H = config["horizon"]
-        high = ddpg.make_ddpg(env.obs_size, env.goal_size, env.goal_size,
-                              ddpg.DDPGConfig(tau=0.1, value_clip=(-float(-(-env.episode_length // H)), 0.0)))
-        cfg = hac.HACConfig(horizon=H, **run, test_steps=env.config.test_episode_length)
-        return task, low, high, cfg, hac.vmapped
-    high = giol.make_giol(env.obs_size, 0 if cfg_sep(config) else task.num_options,
-                          task.num_options,
-                          giol.GIOLConfig(value_clip=clip(config.get("high_clip", "T"))))
-    run.pop("sample_goals", None)                # a member parameter
-    run.setdefault("sample_by", "rows")          # configs without it: rows
-    cfg = uof.UOFConfig(**run, test_steps=env.config.test_episode_length)
-    return task, low, high, cfg, uof.vmapped
-
-
-def template(config: dict, env):
-    """The shapes of the run's state (all members) on ``env``, without compiling: the template
-    its checkpoint restores into."""
-    import jax
-    import jax.numpy as jnp
-
-    task, low, high, cfg, vmapped = build(config, env)
-    init, _ = vmapped(task, low, high, cfg)
-    keys = jax.ShapeDtypeStruct((len(config["members"]), 2), jnp.uint32)
-    return jax.eval_shape(lambda k: init(k, member_params(config, 0)), keys)
-
-
 _PROGRAMS: dict = {}
 
 
@@ -290,7 +217,7 @@ def program(config: dict):
                      sort_keys=True)
     if key not in _PROGRAMS:
         env = cli.make_env(config)
-        task, low, high, cfg, vmapped = build(config, env)
+        task, low, high, cfg, vmapped = runs.from_config(config, env)
         _PROGRAMS.clear()                         # one run's program at a time
         _PROGRAMS[key] = (env, task, *vmapped(task, low, high, cfg))
     return _PROGRAMS[key]
@@ -309,17 +236,17 @@ def program_of(config: dict, out) -> runner.Program:
 
     def epoch(state, i):
         if pre is not None and i >= pre:
-            state = state.replace(hp=member_params(config, 1))
+            state = state.replace(hp=runs.member_params(config, 1))
         return runner.on_host(train_epoch)(state, i)
 
     def fresh():
         keys = jax.vmap(jax.random.PRNGKey)(np.array([m["seed"] for m in config["members"]]))
-        return init(keys, member_params(config, 0))
+        return init(keys, runs.member_params(config, 0))
 
     title = (f"mjxa2 {config['experiment']}: {config['task']} ({task.num_options} subtasks), "
              f"{config['mode']}, {len(config['members'])} member(s)")
-    return runner.Program(init=fresh, template=lambda: template(config, env), epoch=epoch,
-                          report=report, title=title)
+    return runner.Program(init=fresh, template=lambda: runs.checkpoint_template(config, env),
+                          epoch=epoch, report=report, title=title)
 
 
 def report(epoch: int, m: dict) -> list[str]:
