@@ -209,7 +209,8 @@ class Stacking(scene.GripperEnv):
          places) = subtask_table(config.blocks, config.outcomes, config.pyramid)
         self.num_subtasks = len(self.subtask_names)
         self.num_outcomes = len(config.outcomes)
-        self._kind, self._block, self._anchor, self._level, self._offset = map(
+        # subtask_block: (num_subtasks,) the block each subtask moves (its index in config.blocks)
+        self._kind, self.subtask_block, self._anchor, self._level, self._offset = map(
             jnp.asarray, (kind, block, anchor, level, offset))
         self.chains, self.places = jnp.asarray(chains), jnp.asarray(places)
         self.obs_size = (8 + 16 * self.m + (4 if config.rotation else 0)
@@ -274,10 +275,10 @@ class Stacking(scene.GripperEnv):
         anchors = jnp.concatenate([now, plate[None]])[jnp.maximum(self._anchor, 0)]
         lift = self._level[..., None] * (2.0 * half[None, :, 2:]) * jnp.array([0.0, 0.0, 1.0])
         blocks = jnp.where(self._anchor[..., None] >= 0, anchors + self._offset + lift, now[None])
-        held = blocks[jnp.arange(self.num_subtasks), self._block]
+        held = blocks[jnp.arange(self.num_subtasks), self.subtask_block]
         end = self._kind == FINISH
         tip = jnp.where(end[:, None], jnp.array(END), held)
-        width = jnp.where(end, 0.0, 2.0 * half[self._block, 1])[:, None]
+        width = jnp.where(end, 0.0, 2.0 * half[self.subtask_block, 1])[:, None]
         return jnp.concatenate([tip, width, blocks.reshape(self.num_subtasks, -1)], axis=1)
 
     def high_goal_of(self, ag: jax.Array, half: jax.Array, plate: jax.Array) -> jax.Array:
@@ -317,7 +318,7 @@ class Stacking(scene.GripperEnv):
         return self.subtask_goals(state)[self.chains[state.info["outcome"]]]
 
     # --- dynamics ------------------------------------------------------------------------------
-    def _sys(self, half):
+    def sys_with_halves(self, half):
         """The model with blocks of half-sizes ``half`` (MJX box collisions read geom_size)."""
         if self.config.random_block_half is None:
             return self.sys
@@ -357,7 +358,7 @@ class Stacking(scene.GripperEnv):
             a = self.free_joint(n)[0]
             qpos = qpos.at[a:a + 3].set(jnp.append(xy[i], scene.TABLE_Z + half[i, 2]))
             qpos = qpos.at[a + 3:a + 7].set(jnp.array([1.0, 0.0, 0.0, 0.0]))
-        sys = self._sys(half)
+        sys = self.sys_with_halves(half)
         data = self.physics_reset(qpos, sys)
         plate = jnp.zeros(3)
         if self.config.pyramid:
@@ -372,7 +373,7 @@ class Stacking(scene.GripperEnv):
         return State(data, obs, self.compute_reward(ag, goal), zero, {}, info)
 
     def step(self, state: State, action: jax.Array) -> State:
-        sys = self._sys(state.info["half"])
+        sys = self.sys_with_halves(state.info["half"])
         if self.config.rotation:
             a = jnp.clip(action, -1.0, 1.0)
             data = self.physics_step(state.pipeline_state, jnp.append(a[:3], a[4]),
@@ -398,7 +399,7 @@ class Stacking(scene.GripperEnv):
         d, info = state.pipeline_state, state.info
         half = info["half"]
         places = self.places[info["outcome"]]
-        moved = self._block[places]
+        moved = self.subtask_block[places]
         tip, width = self.tip_pos(d), self.finger_width(d)[0]
         blocks = self.block_pos(d)
         goals = self.subtask_goals_of(state.obs["achieved_goal"], half, info["plate"])

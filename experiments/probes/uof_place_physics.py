@@ -160,7 +160,7 @@ def lift(env, n, key, block, settings, steps=4):
             d = st.pipeline_state
             b = env.block_pos(d)[block]
             qpos = d.qpos.at[ga:ga + 3].set(b + jnp.array([0.0, 0.0, 1.0]) * dz)
-            return st.replace(pipeline_state=env.physics_reset(qpos, env._sys(st.info["half"])))
+            return st.replace(pipeline_state=env.physics_reset(qpos, env.sys_with_halves(st.info["half"])))
         s = jax.vmap(put)(s)
         tip = lambda s: jax.vmap(lambda st: env.tip_pos(st.pipeline_state))(s)
         rest, grasp = pos(s)[:, 2], tip(s) - pos(s)
@@ -168,7 +168,7 @@ def lift(env, n, key, block, settings, steps=4):
         s = jax.lax.fori_loop(0, close, lambda i, s: jax.vmap(env.step)(s, a), s)
         width = jax.vmap(lambda st: env.finger_width(st.pipeline_state)[0])(s)
         slack = jnp.median(width - 2.0 * jax.vmap(lambda st: st.info["half"][block, 1])(s))
-        towards = jnp.sign((env._lo + env._hi)[:2] / 2 - pos(s)[:, :2])    # (n, 2)
+        towards = jnp.sign((jnp.array(scene.WORKSPACE_LO) + jnp.array(scene.WORKSPACE_HI))[:2] / 2 - pos(s)[:, :2])    # (n, 2)
         up = a.at[:, :3].set(jnp.concatenate([towards * move[:2], jnp.full((n, 1), move[2])], 1))
         s = jax.lax.fori_loop(0, steps, lambda i, s: jax.vmap(env.step)(s, up), s)
         kept = jnp.linalg.norm(tip(s) - pos(s) - grasp, axis=-1) < 0.015   # where it was grasped
@@ -195,7 +195,7 @@ def main(argv=None) -> int:
     for setting, phys in settings.items():
         env = cli.make_env({"task": a.task, "physics": phys})
         place = next(i for i, name in enumerate(env.subtask_names) if name.startswith("place"))
-        block = int(env._block[place])
+        block = int(env.subtask_block[place])
         key = jax.random.PRNGKey(0)
         rec = {"task": a.task, "setting": setting, "envs": a.envs,
                "margin": margin(env, a.envs, key),
