@@ -25,7 +25,22 @@ def whole(text: str) -> int:
 
 whole.__name__ = "int"          # argparse's message: "invalid int value"
 
-_TYPES = {"int": whole, "float": float, "str": str}
+
+def ints(text: str) -> tuple[int, ...]:
+    """Comma-separated integers (``64,128``; layer sizes) as a tuple."""
+    try:
+        return tuple(whole(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated integers like 64,64, got {text!r}") from None
+
+
+_TYPES = {"int": whole, "float": float, "str": str, "tuple[int, ...]": ints}
+
+
+def _shown(value) -> str:
+    """A default as it is typed on the command line (a tuple: ``64,128``)."""
+    return ",".join(str(v) for v in value) if isinstance(value, tuple) else str(value)
 
 
 def field_docs(cls) -> dict[str, str]:
@@ -56,32 +71,36 @@ def flag_name(field: str, default, flags: dict) -> str:
     return "--" + ("no-" if default is True else "") + field.replace("_", "-")
 
 
-def add_fields(p: argparse.ArgumentParser, cls, names, flags: dict | None = None) -> None:
+def add_fields(p: argparse.ArgumentParser, cls, names, flags: dict | None = None,
+               prefix: str = "", defaults=None) -> None:
     """One option of ``p`` per field of dataclass ``cls`` in ``names``, its value in
-    ``args.<field>``: ``--kebab-name`` (``flags``: field → another option name), typed and
-    defaulted as the field, helped by its docstring. A bool field is a switch that flips its
-    default."""
+    ``args.<prefix><field>``: ``--kebab-prefix-name`` (``flags``: field → another option
+    name), typed and defaulted as the field, helped by its docstring. A bool field is a switch
+    that flips its default; a ``tuple[int, ...]`` one takes ``64,128``. ``defaults``: an
+    instance of ``cls`` whose values are the defaults (a command line's preset of it; default:
+    the class defaults). ``prefix`` keeps apart the like-named fields of two classes."""
     flags, docs = flags or {}, field_docs(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     for name in names:
         f = fields[name]
-        flag = flag_name(name, f.default, flags)
+        default = f.default if defaults is None else getattr(defaults, name)
+        flag = flag_name(prefix + name, default, {prefix + k: v for k, v in flags.items()})
         doc = docs.get(name, name.replace("_", " ")).replace("%", "%%")
         kind = f.type if isinstance(f.type, str) else f.type.__name__
         if kind == "bool":
-            p.add_argument(flag, dest=name, default=f.default,
-                           action="store_false" if f.default else "store_true",
-                           help=f"sets {name} to False; {name}: {doc}" if f.default else doc)
+            p.add_argument(flag, dest=prefix + name, default=default,
+                           action="store_false" if default else "store_true",
+                           help=f"sets {name} to False; {name}: {doc}" if default else doc)
         else:
-            p.add_argument(flag, dest=name, type=_TYPES[kind], default=f.default,
+            p.add_argument(flag, dest=prefix + name, type=_TYPES[kind], default=default,
                            metavar=flag.lstrip("-").replace("-", "_").upper(),
-                           help=f"{doc} (default {f.default})")
+                           help=f"{doc} (default {_shown(default).replace('%', '%%')})")
 
 
-def values(args, cls, names) -> dict:
+def values(args, cls, names, prefix: str = "") -> dict:
     """The fields of ``cls`` in ``names`` as ``args`` holds them (see :func:`add_fields`)."""
     fields = {f.name for f in dataclasses.fields(cls)}
-    return {name: getattr(args, name) for name in names if name in fields}
+    return {name: getattr(args, prefix + name) for name in names if name in fields}
 
 
 def default(cls, name: str):
