@@ -56,7 +56,9 @@ Choices and deviations:
   is held after every one. The thesis does not say whether they ran in sequence.
 * **Physics** (MJX-JAX or MuJoCo Warp: the scene's ``impl``): the contact reads go through
   :meth:`envs_mjx.hooks.hook_scene.HookScene.contacts` (this world's contacts of MuJoCo Warp's
-  shared pool), a stability rollout whose physics overflowed counts as not held.
+  shared pool), a stability rollout whose physics overflowed counts as not held, and an episode's
+  outcome tells whether its physics overflowed (``Outcome.overflow``, ``GraspLabels.overflow``:
+  the GAM stages leave such episodes out and count them).
 """
 
 from __future__ import annotations
@@ -186,6 +188,7 @@ class Outcome(NamedTuple):
     out: jax.Array           # left the workspace
     carried: jax.Array       # the lift brought another hook along
     ret: jax.Array           # episode return Σ r_t
+    overflow: jax.Array = False  # the physics ran out of room (MuJoCo Warp): unsound episode
 
 
 class Episode(NamedTuple):
@@ -200,11 +203,13 @@ class Episode(NamedTuple):
 
 
 class GraspLabels(NamedTuple):
-    """Per-grasp action consequences (the fields of :class:`mjxa2.gam.gap.Labels`)."""
+    """Per-grasp action consequences (the fields of :class:`mjxa2.gam.gap.Labels`) and whether
+    the episode's physics overflowed (its labels are unsound: MuJoCo Warp dropped contacts)."""
 
     separated: jax.Array
     dropped: jax.Array
     movement: jax.Array
+    overflow: jax.Array = False
 
 
 class HookManip:
@@ -317,16 +322,21 @@ class HookManip:
                          movement=s.movement + jnp.where(s.done, 0.0, move), ret=s.ret + r)
 
     def finish(self, s: ManipState) -> tuple[jax.Array, Outcome]:
-        """The lift after the last action: (its reward terms, the episode's outcome)."""
+        """The lift after the last action: (its reward terms, the episode's outcome). The
+        outcome's ``overflow``: the physics of the episode (its actions, and its lift unless it
+        had ended before) ran out of room (:meth:`HookScene.physics_overflow`, whose bits a
+        step adds to the data's and :func:`mjxa2.gam.data.restore`'s fresh data clears)."""
         cfg = self.cfg
         lift = self.scene.lift(s.data, s.hook)
         live = ~s.done
         move = jnp.where(live, self.other_movement(s.data, lift.data, s.hook), 0.0)
         success = live & lift.success
         r = jnp.where(live, cfg.kappa * move, 0.0) + jnp.where(success, cfg.success_reward, 0.0)
+        overflow = jnp.where(live, self.scene.physics_overflow(lift.data),
+                             self.scene.physics_overflow(s.data))
         return r, Outcome(separated=success, dropped=s.dropped | (live & lift.dropped),
                           movement=s.movement + move, out=s.out, carried=live & lift.carried,
-                          ret=s.ret + r)
+                          ret=s.ret + r, overflow=overflow)
 
     def rollout(self, grasp: Grasp, policy: Callable, key: jax.Array) -> tuple[Episode, Outcome]:
         """An episode from ``grasp`` with ``policy(obs, key) → action``: T actions, the lift."""
@@ -352,10 +362,11 @@ class HookManip:
     def label_grasps(self, policy_fn: Callable, states: Grasp,
                      batch_size: int | None = None) -> GraspLabels:
         """The GAP labels of a batch of grasps: a greedy ``policy_fn(obs) → action`` run once from
-        each (thesis 6.4.1), ``batch_size`` grasps at a time (all at once by default)."""
+        each (thesis 6.4.1), ``batch_size`` grasps at a time (all at once by default), and
+        whether each episode's physics overflowed (``overflow``: its labels are unsound)."""
         def one(g):
             _, o = self.rollout(g, lambda obs, k: policy_fn(obs), jax.random.PRNGKey(0))
-            return GraspLabels(o.separated, o.dropped, o.movement)
+            return GraspLabels(o.separated, o.dropped, o.movement, o.overflow)
 
         if batch_size is None:
             return jax.vmap(one)(states)

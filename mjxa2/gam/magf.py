@@ -27,7 +27,9 @@ def make_algorithm3(task, policy_fn: Callable, gap_config: gap.GAPConfig = gap.G
     input per grasp (:func:`mjxa2.gam.gap.grasp_input`); the thresholds are traced, so other values
     reuse the compiled program. ``metrics[f]`` for each of :data:`FILTERS`: ``kept`` grasps,
     share ``discarded``, and separation / drop rate and mean movement of the other hooks (m)
-    over the kept episodes (NaN when none is kept); ``outcomes``: every grasp's episode."""
+    over the kept episodes whose physics did not overflow (NaN when there is none), and
+    ``physics_overflows``, the kept episodes whose physics did (MuJoCo Warp; left out of the
+    rates); ``outcomes``: every grasp's episode."""
 
     def run(gap_params, grasps, x, y1_min, y3_max):
         pred = gap.predict(gap_params, x, gap_config)
@@ -41,10 +43,14 @@ def make_algorithm3(task, policy_fn: Callable, gap_config: gap.GAPConfig = gap.G
 
 def _rates(out, kept: jax.Array) -> dict:
     n = jnp.sum(kept)
+    overflow = jnp.broadcast_to(jnp.asarray(out.overflow, bool), kept.shape)
+    sound = kept & ~overflow
+    n_sound = jnp.sum(sound)
 
     def mean(v):
-        s = jnp.sum(jnp.where(kept, jnp.asarray(v, jnp.float32), 0.0))
-        return jnp.where(n > 0, s / jnp.maximum(n, 1), jnp.nan)
+        s = jnp.sum(jnp.where(sound, jnp.asarray(v, jnp.float32), 0.0))
+        return jnp.where(n_sound > 0, s / jnp.maximum(n_sound, 1), jnp.nan)
 
     return {"kept": n, "discarded": 1.0 - n / kept.size, "separated": mean(out.separated),
-            "dropped": mean(out.dropped), "movement": mean(out.movement)}
+            "dropped": mean(out.dropped), "movement": mean(out.movement),
+            "physics_overflows": n - n_sound}

@@ -8,6 +8,11 @@ during the warm-up), so ``num_envs · T`` updates per iteration. One epoch is a 
 ``iterations`` such iterations; everything is pure and jittable, and ``jax.vmap`` of the epoch
 over a leading axis of the train state runs several seeds as one program.
 
+An episode whose physics ran out of room (MuJoCo Warp's contact pool:
+``Outcome.overflow``) is dropped — none of its transitions enters the buffer or the normaliser,
+its steps are not counted as env steps, its outcome is left out of the iteration's rates — and
+counted in the metric ``physics_overflows`` (always 0 under MJX-JAX).
+
 Deviation: within an iteration the episodes run before that iteration's updates, so actions
 use networks at most ``num_envs · T`` updates old (episodes are 3 steps; the thesis updates after
 every step of its single environment). The ε schedule counts env steps as the thesis does.
@@ -98,7 +103,8 @@ def make_train(task: HookManip, agent: GamAgent, cfg: GamTrainConfig = GamTrainC
 
     Grasps from ``mjx.put_data`` are committed to a device, which makes the epoch's outputs
     committed too; ``jax.device_put`` the initial state likewise, or a jitted epoch compiles twice
-    (once for the fresh, uncommitted state)."""
+    (once for the fresh, uncommitted state). The metrics' rates are over the iteration's
+    episodes whose physics did not overflow; ``physics_overflows`` counts the others."""
     acfg = agent.config
     n_slots = cfg.num_envs * task.episode_steps
 
@@ -118,6 +124,10 @@ def make_train(task: HookManip, agent: GamAgent, cfg: GamTrainConfig = GamTrainC
         policy = lambda obs, k: agent.act(ts.agent, obs, k, eps)
         ep, out = jax.vmap(lambda g, k: task.rollout(g, policy, k))(
             starts, jax.random.split(k_env, cfg.num_envs))
+        # an episode whose physics overflowed (MuJoCo Warp) is dropped: no transition, no env
+        # step, left out of the rates; counted in ``physics_overflows``
+        sound = ~jnp.broadcast_to(jnp.asarray(out.overflow, bool), (cfg.num_envs,))
+        ep = ep._replace(valid=ep.valid & sound[:, None])
         buf = buffer_add(ts.buffer, ep)
         ag = agent.observe(ts.agent, ep.obs.reshape(-1, task.obs_size), ep.valid.reshape(-1))
         n_new = jnp.sum(ep.valid).astype(jnp.int32)
@@ -132,10 +142,13 @@ def make_train(task: HookManip, agent: GamAgent, cfg: GamTrainConfig = GamTrainC
         ag, (loss, did) = jax.lax.scan(
             upd, ag, (jnp.arange(n_slots), jax.random.split(k_upd, n_slots)))
         n_upd = jnp.sum(did)
-        metrics = {"separated": jnp.mean(out.separated), "dropped": jnp.mean(out.dropped),
-                   "movement": jnp.mean(out.movement), "out": jnp.mean(out.out),
-                   "return": jnp.mean(out.ret), "epsilon": eps,
-                   "loss": jnp.sum(jnp.where(did, loss, 0.0)) / jnp.maximum(n_upd, 1)}
+        n_sound = jnp.sum(sound)
+        rate = lambda v: jnp.sum(jnp.where(sound, v, 0.0)) / jnp.maximum(n_sound, 1)
+        metrics = {"separated": rate(out.separated), "dropped": rate(out.dropped),
+                   "movement": rate(out.movement), "out": rate(out.out),
+                   "return": rate(out.ret), "epsilon": eps,
+                   "loss": jnp.sum(jnp.where(did, loss, 0.0)) / jnp.maximum(n_upd, 1),
+                   "physics_overflows": (cfg.num_envs - n_sound).astype(jnp.int32)}
         ts = ts.replace(agent=ag, buffer=buf, key=key, env_steps=ts.env_steps + n_new,
                         episodes=ts.episodes + cfg.num_envs)
         return ts, metrics
