@@ -61,9 +61,10 @@ class RecordConfig:
     close_steps: int = 0
     """physics steps closing the fingers (0: HookConfig's 50)"""
     move_steps: int = 0
-    """steps of each stability-test action (0: ManipConfig's 40)"""
+    """physics steps of each action (the stability test's, and those of every later stage's
+    episodes on the data set; 0: ManipConfig's 40)"""
     action_settle_steps: int = 0
-    """steps holding after each stability-test action (0: ManipConfig's 20)"""
+    """physics steps holding after each action (as ``move_steps``; 0: ManipConfig's 20)"""
     resolution: int = 0
     """rays per side of each camera view (0: CameraConfig's 64)"""
     n_points: int = 0
@@ -84,11 +85,29 @@ class RecordConfig:
     """XLA backend optimisation level 0 (less compile time, slower programs: tests, smoke runs)"""
 
 
+def resolved(cfg: RecordConfig) -> RecordConfig:
+    """``cfg`` with each 0 field ("the owning module's default") replaced by that default —
+    ``HookConfig``'s settle / close steps, ``ManipConfig``'s move / settle steps,
+    ``CameraConfig``'s resolution, ``GraspConfig``'s points, seeds and angles: the settings a
+    recording under ``cfg`` uses (:func:`task_configs`), as ``train.py gam`` records them."""
+    from envs_mjx.hooks import hook_manip, hook_scene as hooks
+    from mjxa2.gam import camera, grasp_sampler
+
+    hc, mc = hooks.HookConfig(), hook_manip.ManipConfig()
+    cc, gc = camera.CameraConfig(), grasp_sampler.GraspConfig()
+    owners = {"settle_steps": hc.settle_steps, "close_steps": hc.close_steps,
+              "move_steps": mc.move_steps, "action_settle_steps": mc.settle_steps,
+              "resolution": cc.resolution, "n_points": gc.n_points, "n_seeds": gc.n_seeds,
+              "n_angles": gc.n_angles}
+    return dataclasses.replace(cfg, **{k: getattr(cfg, k) or v for k, v in owners.items()})
+
+
 def physics_worlds(cfg: RecordConfig, *batches: int) -> int:
     """The largest batch one physics call of :func:`record` steps under ``cfg`` — a chunk's
     scenes × the placement candidates of a drop (:meth:`HookScene.drop_qpos`) or × its grasps,
-    the stability chunk × the 12 CM actions — or of ``batches`` (the other stages' batches, e.g.
-    DQN seeds × envs, the label batch): MuJoCo Warp's ``HookConfig.worlds``."""
+    the stability chunk × the 12 CM actions — or of ``batches``: MuJoCo Warp's
+    ``HookConfig.worlds`` (the bound for ``cfg.chunk`` scenes; :func:`stage_worlds` is the
+    exact one of each stage)."""
     from envs_mjx.hooks import hook_manip, hook_scene as hooks
 
     cm = len(hook_manip.action_table(hook_manip.ManipConfig(action_set="CM")))
@@ -96,30 +115,60 @@ def physics_worlds(cfg: RecordConfig, *batches: int) -> int:
                cfg.stab_chunk * cm, *batches)
 
 
+#: the ``train.py gam`` stages whose physics :func:`stage_worlds` sizes
+STAGES = ("data", "policy", "evaluate", "gap", "filter")
+
+
+def stage_worlds(stage: str, cfg: RecordConfig, n: int, *, seeds: int = 1, envs: int = 1,
+                 label_batch: int = 4096, actions: str = "cm") -> int:
+    """MuJoCo Warp's ``HookConfig.worlds`` for ``train.py gam`` stage ``stage``: the most
+    worlds one physics call of that stage steps, every vmapped axis flattened (MuJoCo Warp's
+    contact pool holds this × :func:`envs_mjx.gripper.scene.physics_capacity` contacts).
+
+    * ``data`` (:func:`record` of ``n`` scenes under ``cfg``): a chunk's ``min(chunk, n)``
+      scenes × the larger of a drop's placement candidates (32) and its ``grasps_per_scene``
+      grasps, or the stability batch's ``min(stab_chunk, n · grasps_per_scene)`` grasps × the
+      12 CM actions (:func:`physics_worlds` of those sizes);
+    * ``policy`` (``n`` recorded grasps): the DQN's ``seeds`` × ``envs`` episodes of one
+      iteration (the seeds' epochs are one vmapped program; none for ``actions`` ``slm``), or
+      the evaluation after it, which labels ``min(label_batch, n)`` grasps at a time, one seed
+      after the other;
+    * ``evaluate``, ``gap``, ``filter``: ``min(label_batch, n)`` grasps at a time
+      (:meth:`envs_mjx.hooks.hook_manip.HookManip.label_grasps`' batch; the filter runs the
+      held-out grasps alone, at most as many)."""
+    if stage not in STAGES:
+        raise ValueError(f"unknown stage {stage!r}; valid: {', '.join(STAGES)}")
+    if stage == "data":
+        n = max(1, n)
+        return physics_worlds(dataclasses.replace(
+            cfg, chunk=max(1, min(cfg.chunk, n)),
+            stab_chunk=max(1, min(cfg.stab_chunk, n * cfg.grasps_per_scene))))
+    label = max(1, min(label_batch, n))
+    if stage == "policy" and actions.upper() != "SLM":
+        return max(seeds * envs, label)
+    return label
+
+
 def task_configs(task: str, cfg: RecordConfig, impl: str = "jax", worlds: int = 0):
     """The hook scene, camera, grasp, encoder and manipulation configs of hook task ``task``
-    under ``cfg``'s overrides (its zero fields keep the defaults). ``impl``: the scenes' physics
-    (``HookConfig.impl``); its MuJoCo Warp batch covers :func:`record` (:func:`physics_worlds`)
-    and ``worlds``, which a caller running larger batches (policy, labels, MAGF) must pass."""
+    under ``cfg``'s overrides (its zero fields keep the defaults: :func:`resolved`). ``impl``:
+    the scenes' physics (``HookConfig.impl``); ``worlds``: its MuJoCo Warp batch
+    (``HookConfig.worlds``; :func:`stage_worlds`), 0: :func:`physics_worlds` (what
+    :func:`record` under ``cfg`` steps at most)."""
     from envs_mjx.hooks import hook_manip, hook_scene as hooks
     from mjxa2.gam import camera, grasp_sampler, pointnet
 
-    or_ = lambda v, d: v if v else d
-    hc = hooks.HookConfig()
-    hook = dataclasses.replace(hc, task=task, settle_steps=or_(cfg.settle_steps, hc.settle_steps),
-                               close_steps=or_(cfg.close_steps, hc.close_steps), impl=impl,
-                               worlds=physics_worlds(cfg, worlds))
-    cc = camera.CameraConfig()
-    cam = dataclasses.replace(cc, resolution=or_(cfg.resolution, cc.resolution))
-    gc = grasp_sampler.GraspConfig()
-    grasp = dataclasses.replace(gc, n_points=or_(cfg.n_points, gc.n_points),
-                                n_seeds=or_(cfg.n_seeds, gc.n_seeds),
-                                n_angles=or_(cfg.n_angles, gc.n_angles))
+    r = resolved(cfg)
+    hook = dataclasses.replace(hooks.HookConfig(), task=task, settle_steps=r.settle_steps,
+                               close_steps=r.close_steps, impl=impl,
+                               worlds=worlds or physics_worlds(cfg))
+    cam = dataclasses.replace(camera.CameraConfig(), resolution=r.resolution)
+    grasp = dataclasses.replace(grasp_sampler.GraspConfig(), n_points=r.n_points,
+                                n_seeds=r.n_seeds, n_angles=r.n_angles)
     enc = pointnet.EncoderConfig(hidden=tuple(cfg.encoder_hidden), steps=cfg.encoder_steps,
                                  batch=cfg.encoder_batch, grasp_cfg=grasp)
-    mc = hook_manip.ManipConfig()
-    manip = dataclasses.replace(mc, move_steps=or_(cfg.move_steps, mc.move_steps),
-                                settle_steps=or_(cfg.action_settle_steps, mc.settle_steps))
+    manip = dataclasses.replace(hook_manip.ManipConfig(), move_steps=r.move_steps,
+                                settle_steps=r.action_settle_steps)
     return hook, cam, grasp, enc, manip
 
 
@@ -235,17 +284,20 @@ def task_programs(task: str, cfg: RecordConfig, impl: str = "jax", worlds: int =
 
 
 def record(key, task: str, n_scenes: int, cfg: RecordConfig = RecordConfig(),
-           log=None, programs=None, max_grasps: int = 0) -> tuple[dict, dict]:
+           log=None, programs=None, max_grasps: int = 0,
+           impl: str = "jax") -> tuple[dict, dict]:
     """Record the grasp data set of ``task`` from ``n_scenes`` dropped scenes (module docstring):
     ``→ (arrays, counts)``, numpy arrays with one row per kept (held and stable) grasp, and the
     counts ``scenes``, ``settled``, ``proposed`` (valid TAGs of settled scenes), ``held``,
     ``stable``, ``kept`` and the wall times. ``max_grasps`` > 0: stop after the chunk that brings
     the stable grasps to it and keep the first ``max_grasps`` (the thesis' 250000 per task).
-    ``programs``: ``(perceive, train, feats, stability)`` in place of :func:`task_programs`' (tests)."""
+    ``programs``: ``(perceive, train, feats, stability)`` in place of :func:`task_programs`' (tests);
+    ``impl``: the physics (``HookConfig.impl``), MuJoCo Warp's batch :func:`stage_worlds`'."""
     import jax
 
     log = log or (lambda *_: None)
-    perceive, train, feats, stability = programs or task_programs(task, cfg)[2:6]
+    perceive, train, feats, stability = programs or task_programs(
+        task, cfg, impl, stage_worlds("data", cfg, n_scenes))[2:6]
     t0 = time.time()
     chunk = max(1, min(cfg.chunk, n_scenes))
     n_chunks = -(-n_scenes // chunk)
