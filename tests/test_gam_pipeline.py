@@ -44,7 +44,10 @@ def run_cli(capsys, *args):
     (["--y1-min", "1.5"], "--y1-min must lie in [0, 1]"),
     (["--y3-max", "-0.1"], "--y3-max must be >= 0"),
     (["--scenes", "0"], "--scenes must be >= 1"),
-    (["--gap-hidden", "64,x"], "--gap-hidden must be positive layer sizes"),
+    (["--gap-hidden", "64,0"], "--gap-hidden must be positive layer sizes like 64,64, got '64,0'"),
+    (["--gap-hidden", "64,x"], "argument --gap-hidden: expected comma-separated integers"),
+    (["--steps", "1.5"], "argument --steps: invalid int value: '1.5'"),
+    (["--physics-impl", "cuda"], "unknown --physics-impl 'cuda'; valid: jax, warp, auto"),
     (["--stage", "policy"], "--stage policy needs"),
     (["--stage", "filter"], "--stage filter needs"),
 ])

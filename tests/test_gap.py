@@ -116,7 +116,7 @@ def test_filter_stage_runs_the_policy_on_the_held_out_grasps(tmp_path, monkeypat
     from mjxa2.gam import data as gam_data
     arrays, grasps, x, cfg, params, policy = _toy_setup()
     toy = _Toy()
-    monkeypatch.setattr(cli_gam, "_task", lambda out, actions: (None, toy, arrays, None))
+    monkeypatch.setattr(cli_gam, "_task", lambda out, actions, *a, **k: (None, toy, arrays, None))
     monkeypatch.setattr(cli_gam, "_load_policy", lambda out, manip, pcfg: policy)
     monkeypatch.setattr(gam_data, "FromRestart", lambda manip: manip)
     monkeypatch.setattr(gam_data, "restart_grasps", lambda a, index: Grasp(

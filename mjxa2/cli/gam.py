@@ -1,4 +1,4 @@
-"""``python train.py gam --hooks 2C|3C|4C|3C+|3S --stage data|policy|gap|filter|all --out DIR``:
+r"""``python train.py gam --hooks 2C|3C|4C|3C+|3S --stage data|policy|gap|filter|all --out DIR``:
 the GAM pipeline of thesis ch. 6 (Algorithm 3), one stage at a time or all four in order.
 
 * ``data``: record the grasp data set (:func:`mjxa2.gam.data.record`) → ``grasps.npz``;
@@ -38,12 +38,13 @@ CPU smoke run (2C, 8 scenes; about 3 minutes cold on 2 cores, most of it compili
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
 from pathlib import Path
 
-from mjxa2.cli import common as cli, runner
+from mjxa2.cli import common as cli, flags, runner
 
 HOOKS = ("2C", "3C", "4C", "3C+", "3S")         # envs_mjx.hooks.hook_scene.TASKS (tested to agree)
 STAGES = ("data", "policy", "gap", "filter")
@@ -57,15 +58,69 @@ NEEDS = {"data": (), "policy": (GRASPS,), "gap": (GRASPS, POLICY),
          "filter": (GRASPS, POLICY, LABELS, GAP), "evaluate": (GRASPS, POLICY)}
 
 
+@dataclasses.dataclass(frozen=True)
+class GamRunConfig:
+    """The pipeline's own settings (those of no module's config), at the thesis scale."""
+
+    seed: int = 0
+    """random seed of the data and GAP"""
+    grasps: int = 250_000
+    """recorded grasps wanted (0: all of --scenes); stops early"""
+    scenes: int = 40_000
+    """most dropped scenes (10 TAGs each)"""
+    seeds: int = 1
+    """DQN seeds, one vmapped program"""
+    steps: int = 2_000_000
+    """DQN env-step budget per seed"""
+    label_batch: int = 4096
+    """grasps labelled at a time (the evaluation, GAP labels and the filter's episodes)"""
+    test_split: float = 0.2
+    """share of scenes held out"""
+    y1_min: float = 0.5
+    """MAGF intent: separation ≥ y1-min"""
+    y3_max: float = 0.01
+    """MAGF intent: movement ≤ y3-max, m"""
+
+
+#: the options of each config dataclass (``--kebab-name`` unless ``*_FLAGS`` names another),
+#: in the sections of ``config.json`` they are recorded in
+RECORD_FIELDS = ("chunk", "stab_chunk", "settle_steps", "close_steps", "move_steps",
+                 "action_settle_steps", "resolution", "n_points", "n_seeds", "n_angles",
+                 "encoder_steps", "encoder_hidden", "fast_compile")
+TRAIN_FIELDS, TRAIN_FLAGS = ("num_envs", "iterations"), {"num_envs": "--envs"}
+DQN_FIELDS = ("buffer_size", "warmup_steps", "epsilon_steps", "target_period", "hidden")
+DQN_FLAGS = {"buffer_size": "--buffer", "warmup_steps": "--warmup",
+             "epsilon_steps": "--epsilon-steps", "target_period": "--target-period"}
+GAP_FIELDS, GAP_FLAGS = ("steps", "batch_size", "hidden"), {"batch_size": "--gap-batch"}
+#: the RecordConfig fields whose 0 stands for another module's default (resolved on the CLI)
+RESOLVED_FIELDS = ("settle_steps", "close_steps", "move_steps", "action_settle_steps",
+                   "resolution", "n_points", "n_seeds", "n_angles")
+
+
+def record_preset():
+    """The command line's :class:`mjxa2.gam.data.RecordConfig`: the dataclass's defaults, each
+    0 field (which stands for the owning module's default: ``HookConfig``'s 500 settle steps,
+    ``CameraConfig``'s 64 rays, …) resolved to that default (:func:`mjxa2.gam.data.resolved`),
+    so that ``config.json`` records the values a run used. The only place where the command
+    line's defaults differ from the dataclasses' (every other option's default is its field's),
+    and not in effect: the same recording."""
+    from mjxa2.gam import data as gam_data
+    return gam_data.resolved(gam_data.RecordConfig())
+
+
 def fail(message: str):
     cli.fail("train.py gam", message)
 
 
-def _ints(text: str) -> tuple[int, ...]:
-    return tuple(int(v) for v in text.split(",") if v.strip())
-
-
 def build_parser():
+    """The command line: the stage options, then one option per field of the config
+    dataclasses (:mod:`mjxa2.cli.flags`: typed, defaulted and helped by the field)."""
+    from envs_mjx.gripper import scene
+    from mjxa2.agents.gam_dqn import GamDQNConfig
+    from mjxa2.gam.data import RecordConfig
+    from mjxa2.gam.gap import GAPConfig
+    from mjxa2.gam.policy import GamTrainConfig
+
     p = cli.Parser(prog="train.py gam", description=__doc__,
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--hooks", default="3C", help=" | ".join(HOOKS))
@@ -75,46 +130,26 @@ def build_parser():
     p.add_argument("--data", default=None,
                    help="a run directory whose recorded grasps to use (linked into --out; "
                         "replaces the data stage: one data set, several action sets)")
-    p.add_argument("--seed", type=int, default=0, help="random seed of the data and GAP")
-    # data
-    p.add_argument("--grasps", type=int, default=250000,
-                   help="recorded grasps wanted (0: all of --scenes); stops early")
-    p.add_argument("--scenes", type=int, default=40000,
-                   help="most dropped scenes (10 TAGs each)")
-    p.add_argument("--chunk", type=int, default=64, help="scenes per compiled program")
-    p.add_argument("--stab-chunk", type=int, default=256, help="grasps per stability program")
-    p.add_argument("--settle-steps", type=int, default=500, help="physics steps after the drop")
-    p.add_argument("--close-steps", type=int, default=50, help="physics steps closing the fingers")
-    p.add_argument("--move-steps", type=int, default=40, help="physics steps of each action")
-    p.add_argument("--action-settle-steps", type=int, default=20,
-                   help="physics steps holding after each action")
-    p.add_argument("--resolution", type=int, default=64, help="rays per side of each camera view")
-    p.add_argument("--n-points", type=int, default=2048, help="cloud points for the grasp test")
-    p.add_argument("--n-seeds", type=int, default=128, help="grasp seeds per cloud")
-    p.add_argument("--n-angles", type=int, default=8, help="approach angles per seed")
-    p.add_argument("--encoder-steps", type=int, default=200, help="encoder training steps")
-    p.add_argument("--encoder-hidden", default="64,128", help="encoder shared-MLP layers")
-    # policy
-    p.add_argument("--seeds", type=int, default=1, help="DQN seeds, one vmapped program")
-    p.add_argument("--steps", type=float, default=2e6, help="DQN env-step budget per seed")
-    p.add_argument("--envs", type=int, default=16, help="parallel episodes per iteration")
-    p.add_argument("--iterations", type=int, default=100, help="iterations per logged epoch")
-    p.add_argument("--buffer", type=float, default=1e6, help="DQN replay capacity")
-    p.add_argument("--warmup", type=int, default=2000, help="DQN random warm-up env steps")
-    p.add_argument("--epsilon-steps", type=int, default=50000, help="env steps of the ε decay")
-    p.add_argument("--target-period", type=int, default=1000, help="updates per target copy")
-    p.add_argument("--dqn-hidden", default="256,256,256", help="Q-network layers")
-    # gap / filter
-    p.add_argument("--label-batch", type=int, default=4096, help="grasps labelled at a time")
-    p.add_argument("--gap-steps", type=int, default=10000, help="GAP training steps")
-    p.add_argument("--gap-batch", type=int, default=1024, help="GAP batch size")
-    p.add_argument("--gap-hidden", default="512,512,256", help="GAP MLP layers")
-    p.add_argument("--test-split", type=float, default=0.2, help="share of scenes held out")
-    p.add_argument("--y1-min", type=float, default=0.5, help="MAGF intent: separation ≥ y1-min")
-    p.add_argument("--y3-max", type=float, default=0.01, help="MAGF intent: movement ≤ y3-max, m")
-    p.add_argument("--fast-compile", action="store_true",
-                   help="XLA optimisation level 0 for recording and labelling (smoke runs)")
-    p.add_argument("--quiet", action="store_true", help="less output")
+    p.add_argument("--physics-impl", default="auto", metavar="IMPL",
+                   help=f"{' | '.join(scene.IMPLS)}: the hook scenes' physics, MJX-JAX or MuJoCo "
+                        "Warp (auto, the default: warp on an NVIDIA GPU when warp-lang is "
+                        "installed, else jax); the run records the resolved one and every "
+                        "later stage, and a run on its --data, uses it")
+    flags.add_fields(p, GamRunConfig, ("seed",))
+    p.add_argument("--quiet", action="store_true", help="less output (warnings still printed)")
+    g = p.add_argument_group("data stage (mjxa2.gam.data.RecordConfig; 0: the owning "
+                             "module's default, recorded resolved)")
+    flags.add_fields(g, GamRunConfig, ("grasps", "scenes"))
+    flags.add_fields(g, RecordConfig, RECORD_FIELDS, defaults=record_preset())
+    g = p.add_argument_group("policy stage (mjxa2.gam.policy.GamTrainConfig, "
+                             "mjxa2.agents.gam_dqn.GamDQNConfig)")
+    flags.add_fields(g, GamRunConfig, ("seeds", "steps"))
+    flags.add_fields(g, GamTrainConfig, TRAIN_FIELDS, TRAIN_FLAGS)
+    flags.add_fields(g, GamDQNConfig, DQN_FIELDS, DQN_FLAGS, prefix="dqn_")
+    g = p.add_argument_group("gap and filter stages (mjxa2.gam.gap.GAPConfig)")
+    flags.add_fields(g, GamRunConfig, ("label_batch",))
+    flags.add_fields(g, GAPConfig, GAP_FIELDS, GAP_FLAGS, prefix="gap_")
+    flags.add_fields(g, GamRunConfig, ("test_split", "y1_min", "y3_max"))
     return p
 
 
@@ -126,6 +161,9 @@ def validate(args) -> dict:
              f"{', '.join(STAGES + ('all',) + EXTRA_STAGES)}")
     if args.actions not in ACTIONS:
         fail(f"unknown --actions {args.actions!r}; valid: {', '.join(ACTIONS)}")
+    from envs_mjx.gripper import scene
+    if args.physics_impl not in scene.IMPLS:
+        fail(f"unknown --physics-impl {args.physics_impl!r}; valid: {', '.join(scene.IMPLS)}")
     if args.out is None:
         fail("--out DIR is required")
     if not 0.0 <= args.y1_min <= 1.0:
@@ -134,8 +172,8 @@ def validate(args) -> dict:
         fail(f"--y3-max must be >= 0 (m), got {args.y3_max}")
     if not 0.0 <= args.test_split < 1.0:
         fail(f"--test-split must lie in [0, 1), got {args.test_split}")
-    for name, value, low in (("--scenes", args.scenes, 1), ("--grasps", args.grasps, 0), ("--chunk", args.chunk, 1),
-                             ("--stab-chunk", args.stab_chunk, 1),
+    for name, value, low in (("--scenes", args.scenes, 1), ("--grasps", args.grasps, 0),
+                             ("--chunk", args.chunk, 1), ("--stab-chunk", args.stab_chunk, 1),
                              ("--settle-steps", args.settle_steps, 1),
                              ("--close-steps", args.close_steps, 1),
                              ("--move-steps", args.move_steps, 1),
@@ -145,28 +183,26 @@ def validate(args) -> dict:
                              ("--n-angles", args.n_angles, 1),
                              ("--encoder-steps", args.encoder_steps, 1),
                              ("--seeds", args.seeds, 1), ("--steps", args.steps, 1),
-                             ("--envs", args.envs, 1), ("--iterations", args.iterations, 1),
-                             ("--buffer", args.buffer, 1), ("--warmup", args.warmup, 0),
-                             ("--epsilon-steps", args.epsilon_steps, 1),
-                             ("--target-period", args.target_period, 1),
+                             ("--envs", args.num_envs, 1),
+                             ("--iterations", args.iterations, 1),
+                             ("--buffer", args.dqn_buffer_size, 1),
+                             ("--warmup", args.dqn_warmup_steps, 0),
+                             ("--epsilon-steps", args.dqn_epsilon_steps, 1),
+                             ("--target-period", args.dqn_target_period, 1),
                              ("--label-batch", args.label_batch, 1),
-                             ("--gap-steps", args.gap_steps, 1), ("--gap-batch", args.gap_batch, 1),
-                             ("--seed", args.seed, 0)):
-        if value < low:
+                             ("--gap-steps", args.gap_steps, 1),
+                             ("--gap-batch", args.gap_batch_size, 1), ("--seed", args.seed, 0)):
+        if value < low and not (value == 0 and name[2:].replace("-", "_") in RESOLVED_FIELDS):
             fail(f"{name} must be >= {low}, got {value:g}")
-    hidden = {}
-    for name, text in (("--encoder-hidden", args.encoder_hidden),
-                       ("--dqn-hidden", args.dqn_hidden), ("--gap-hidden", args.gap_hidden)):
-        try:
-            h = _ints(text)
-        except ValueError:
-            h = ()
-        if not h or min(h) < 1:
-            fail(f"{name} must be positive layer sizes like 64,64, got {text!r}")
-        hidden[name] = h
+    for name, layers in (("--encoder-hidden", args.encoder_hidden),
+                         ("--dqn-hidden", args.dqn_hidden), ("--gap-hidden", args.gap_hidden)):
+        if not layers or min(layers) < 1:
+            fail(f"{name} must be positive layer sizes like 64,64, got "
+                 f"{','.join(map(str, layers))!r}")
     out = Path(args.out)
     runner.check_out("train.py gam", out)
     stages = STAGES if args.stage == "all" else (args.stage,)
+    src = None
     if args.data is not None:
         data = Path(args.data)
         if args.stage == "data":
@@ -184,33 +220,69 @@ def validate(args) -> dict:
     for f in NEEDS[stages[0]]:
         if not (out / f).exists() and not (f == GRASPS and args.data is not None):
             fail(f"--stage {stages[0]} needs {out / f}; run the earlier stages first")
+    old = {}
     if stages[0] != "data":
         old = _json(out / "config.json")
         _json(out / METRICS)
         _rows(out)
         if old.get("hooks", args.hooks) != args.hooks:
             fail(f"{out} holds a {old['hooks']} run, not {args.hooks}")
+    recorded = (out, old) if old else (Path(args.data), src) if src else None
+    return run_config(args, stages, physics_impl(args.physics_impl, recorded))
+
+
+def physics_impl(requested: str, recorded) -> str:
+    """The run's physics implementation: ``requested`` (``--physics-impl``) resolved
+    (:func:`envs_mjx.gripper.scene.resolve_impl`) for a run that records none; else the one
+    ``recorded`` — ``(directory, its config.json)``: the run's own where a later stage goes on
+    in ``--out``, a new run's on ``--data`` the data set's; a config without ``physics`` ran on
+    MJX-JAX — which ``auto`` keeps and any other choice must equal: one data set, one physics.
+    Exits 2 with one line otherwise (before anything is compiled)."""
+    from envs_mjx.gripper import scene
+    if recorded is not None:
+        where, config = recorded
+        impl = (config.get("physics") or {}).get("impl", "jax")
+        if impl not in ("jax", "warp"):
+            fail(f"{where / 'config.json'}: physics.impl {impl!r} is not jax or warp")
+        if requested not in ("auto", impl):
+            fail(f"{where} ran on --physics-impl {impl} (its config.json), not {requested}; "
+                 f"valid here: {impl}, auto (one data set, one physics: record another in "
+                 f"another --out)")
+        requested = impl
+    try:
+        return scene.resolve_impl(requested)
+    except ValueError as e:
+        fail(str(e))
+
+
+def run_config(args, stages, impl: str) -> dict:
+    """The run config of validated ``args`` (its sections as ``config.json`` records them)."""
+    from mjxa2.agents.gam_dqn import GamDQNConfig
+    from mjxa2.gam import data as gam_data
+    from mjxa2.gam.gap import GAPConfig
+    from mjxa2.gam.policy import GamTrainConfig
+
+    run = GamRunConfig(**flags.values(args, GamRunConfig,
+                                      [f.name for f in dataclasses.fields(GamRunConfig)]))
+    rec = gam_data.resolved(gam_data.RecordConfig(**flags.values(args, gam_data.RecordConfig,
+                                                                 RECORD_FIELDS)))
+    train = GamTrainConfig(**flags.values(args, GamTrainConfig, TRAIN_FIELDS))
+    dqn = GamDQNConfig(**flags.values(args, GamDQNConfig, DQN_FIELDS, prefix="dqn_"))
+    gap = GAPConfig(**flags.values(args, GAPConfig, GAP_FIELDS, prefix="gap_"))
+    record = {k: getattr(rec, k) for k in RECORD_FIELDS}
+    record["encoder_hidden"] = list(rec.encoder_hidden)
     return {"hooks": args.hooks, "stages": list(stages), "actions": args.actions,
-            "seed": args.seed, "data": None if args.data is None else str(Path(args.data)),
-            "record": {"chunk": args.chunk, "stab_chunk": args.stab_chunk,
-                       "settle_steps": args.settle_steps, "close_steps": args.close_steps,
-                       "move_steps": args.move_steps,
-                       "action_settle_steps": args.action_settle_steps,
-                       "resolution": args.resolution, "n_points": args.n_points,
-                       "n_seeds": args.n_seeds, "n_angles": args.n_angles,
-                       "encoder_steps": args.encoder_steps,
-                       "encoder_hidden": list(hidden["--encoder-hidden"]),
-                       "fast_compile": bool(args.fast_compile)},
-            "scenes": args.scenes, "grasps": args.grasps,
-            "policy": {"actions": args.actions, "seeds": args.seeds, "steps": int(args.steps),
-                       "envs": args.envs, "iterations": args.iterations,
-                       "buffer": int(args.buffer), "warmup": args.warmup,
-                       "epsilon_steps": args.epsilon_steps, "target_period": args.target_period,
-                       "hidden": list(hidden["--dqn-hidden"])},
-            "gap": {"steps": args.gap_steps, "batch": args.gap_batch,
-                    "hidden": list(hidden["--gap-hidden"]), "test_split": args.test_split,
-                    "label_batch": args.label_batch},
-            "filter": {"y1_min": args.y1_min, "y3_max": args.y3_max}}
+            "seed": run.seed, "data": None if args.data is None else str(Path(args.data)),
+            "physics": {"impl": impl}, "record": record,
+            "scenes": run.scenes, "grasps": run.grasps,
+            "policy": {"actions": args.actions, "seeds": run.seeds, "steps": run.steps,
+                       "envs": train.num_envs, "iterations": train.iterations,
+                       "buffer": dqn.buffer_size, "warmup": dqn.warmup_steps,
+                       "epsilon_steps": dqn.epsilon_steps, "target_period": dqn.target_period,
+                       "hidden": list(dqn.hidden)},
+            "gap": {"steps": gap.steps, "batch": gap.batch_size, "hidden": list(gap.hidden),
+                    "test_split": run.test_split, "label_batch": run.label_batch},
+            "filter": {"y1_min": run.y1_min, "y3_max": run.y3_max}}
 
 
 # --- run-directory helpers -----------------------------------------------------------------------
@@ -257,6 +329,7 @@ def _save_config(out: Path, config: dict, stage: str) -> None:
     path = out / "config.json"
     old = _json(path)
     old["hooks"] = config["hooks"]
+    old["physics"] = config["physics"]
     if config.get("data"):
         old["data"] = config["data"]
     if stage == "data":
@@ -268,21 +341,38 @@ def _save_config(out: Path, config: dict, stage: str) -> None:
     runfiles.write_text(path, json.dumps(runfiles.to_jsonable(old), indent=2) + "\n")
 
 
-def _task(out: Path, actions: str):
-    """The scene and manipulation task of the recorded data set, with action set ``actions``."""
-    import dataclasses
-
+def _task(out: Path, actions: str, config: dict, stage: str, **batches):
+    """The scene and manipulation task of the recorded data set, with action set ``actions``,
+    on the run's physics (``config["physics"]["impl"]``), MuJoCo Warp's batch sized for
+    ``stage`` (:func:`mjxa2.gam.data.stage_worlds` with ``batches``: ``seeds``, ``envs``,
+    ``label_batch``)."""
     from envs_mjx.hooks import hook_manip, hook_scene as hooks
     from mjxa2.gam import data as gam_data
 
     arrays, dcfg, _ = gam_data.load(out / GRASPS)
     rc = gam_data.RecordConfig(**{k: tuple(v) if isinstance(v, list) else v
                                   for k, v in dcfg["record"].items()})
-    hook_cfg, _, _, _, manip_cfg = gam_data.task_configs(dcfg["task"], rc)
+    worlds = gam_data.stage_worlds(stage, rc, len(arrays["hook"]), actions=actions, **batches)
+    hook_cfg, _, _, _, manip_cfg = gam_data.task_configs(
+        dcfg["task"], rc, _impl(config), worlds)
     scene = hooks.HookScene(hook_cfg)
     manip = hook_manip.HookManip(scene, dataclasses.replace(manip_cfg,
                                                             action_set=actions.upper()))
     return scene, manip, arrays, dcfg
+
+
+def _impl(config: dict) -> str:
+    """The run's physics implementation (a config without one: MJX-JAX)."""
+    return (config.get("physics") or {}).get("impl", "jax")
+
+
+def _warn_overflows(log, n: int, total: int, what: str) -> None:
+    """The loud line for ``n`` of ``total`` episodes whose physics ran out of room."""
+    if n:
+        log(f"WARNING: the physics ran out of contact room in {n} of {total} {what} (MuJoCo "
+            f"Warp dropped contacts; those episodes were left out and counted in "
+            f"physics_overflows): envs_mjx.gripper.scene.physics_capacity underestimates this "
+            f"scene, or mjxa2.gam.data.stage_worlds this stage's batch")
 
 
 def _jit(config: dict, f):
@@ -324,7 +414,7 @@ def stage_data(out: Path, config: dict, log) -> dict:
                                    for k, v in r.items()})
     arrays, counts = gam_data.record(jax.random.PRNGKey(config["seed"]), config["hooks"],
                                      config["scenes"], cfg, log=log,
-                                     max_grasps=config["grasps"])
+                                     max_grasps=config["grasps"], impl=_impl(config))
     gam_data.save(out / GRASPS, arrays,
                   gam_data.dataset_config(config["hooks"], config["scenes"], cfg, config["seed"]),
                   counts)
@@ -340,7 +430,9 @@ def stage_policy(out: Path, config: dict, log) -> dict:
     from mjxa2.gam import policy as gam, data as gam_data
     from mjxa2.core import checkpoint, metrics, runfiles
     pcfg = config["policy"]
-    scene, manip, arrays, _ = _task(out, pcfg["actions"])
+    scene, manip, arrays, _ = _task(out, pcfg["actions"], config, "policy", seeds=pcfg["seeds"],
+                                    envs=pcfg["envs"],
+                                    label_batch=config["gap"]["label_batch"])
     t0 = time.time()
     if manip.num_actions == 0:                              # SLM: the lift alone
         result = {"actions": "slm", "trained": False,
@@ -379,13 +471,18 @@ def stage_policy(out: Path, config: dict, log) -> dict:
 
     def one_epoch(ts, e):
         ts, m = run(ts, grasps)
-        m = {k: np.asarray(v).mean(axis=-1) for k, v in jax.device_get(m).items()}
+        m = {k: np.asarray(v).sum(axis=-1) if k == "physics_overflows"
+             else np.asarray(v).mean(axis=-1) for k, v in jax.device_get(m).items()}
         return ts, {"env_steps": np.asarray(ts.env_steps), **m}
 
     def report(e, m):
-        return [f"policy epoch {e + 1}/{n_epochs}: env steps {int(np.mean(m['env_steps']))}, "
-                f"separated {np.mean(m['separated']):.3f}, dropped {np.mean(m['dropped']):.3f}, "
-                f"return {np.mean(m['return']):.2f}"]
+        lines = [f"policy epoch {e + 1}/{n_epochs}: env steps {int(np.mean(m['env_steps']))}, "
+                 f"separated {np.mean(m['separated']):.3f}, dropped {np.mean(m['dropped']):.3f}, "
+                 f"return {np.mean(m['return']):.2f}"]
+        _warn_overflows(lines.append, int(np.sum(m["physics_overflows"])),
+                        pcfg["seeds"] * tcfg.num_envs * tcfg.iterations,
+                        f"training episodes of policy epoch {e + 1}")
+        return lines
 
     ts, stopped = runner.run_epochs(
         out, ts, done, n_epochs, one_epoch, report, progress=False, say=log, wall0=wall0,
@@ -395,7 +492,10 @@ def stage_policy(out: Path, config: dict, log) -> dict:
         return None
     last = metrics.load_metrics(out, POLICY_METRICS)[-1]       # the final epoch's metrics
     m = {k: np.asarray(v) for k, v in last.items() if k not in ("epoch", "env_steps", "wall_s")}
+    overflows = int(sum(np.sum(r.get("physics_overflows", 0))       # every epoch, every seed
+                        for r in metrics.load_metrics(out, POLICY_METRICS)))
     result = {"actions": pcfg["actions"], "trained": True, "epochs": n_epochs,
+              "physics_overflows": overflows,
               "env_steps": np.asarray(ts.env_steps), "updates": np.asarray(ts.agent.updates),
               "final": {k: v for k, v in m.items()}, "wall_train_s": round(time.time() - t0, 2),
               "recorded": _evaluate(config, manip, arrays, agent, ts.agent, log, out)}
@@ -439,8 +539,10 @@ def load_partial(out: Path, options: dict, template):
 def _evaluate(config: dict, manip, arrays: dict, agent, states, log, out: Path | None) -> dict:
     """Thesis Fig. 6.6's numbers: each seed's greedy policy (SLM: the lift alone) run once from
     every recorded grasp → per-seed separation (success) rate, drop rate and mean movement of
-    the other hooks (m). With ``out``, the first seed's per-grasp outcomes are saved there as
-    the GAP labels (``labels.npz``), so the gap stage need not simulate them again."""
+    the other hooks (m), over the grasps whose episode's physics did not overflow (MuJoCo Warp;
+    ``physics_overflows``: per seed, the others). With ``out``, the first seed's per-grasp
+    outcomes (and ``overflow``) are saved there as the GAP labels (``labels.npz``), so the gap
+    stage need not simulate them again."""
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -458,18 +560,34 @@ def _evaluate(config: dict, manip, arrays: dict, agent, states, log, out: Path |
         run = jax.jit(lambda st, g: task.label_grasps(gam.greedy_policy(agent, st), g, batch))
         n = jax.tree.leaves(states)[0].shape[0]
         labels = [run(jax.tree.map(lambda x: x[i], states), grasps) for i in range(n)]
-    res = {k: [float(np.mean(np.asarray(getattr(lab, k)))) for lab in labels]
-           for k in ("separated", "dropped", "movement")}
+    labels = [_label_arrays(lab) for lab in labels]
+    sound = [~lab["overflow"] for lab in labels]
+    res = {k: [float(np.mean(lab[k][ok])) if ok.any() else None
+               for lab, ok in zip(labels, sound)] for k in ("separated", "dropped", "movement")}
     res["grasps"] = int(len(arrays["hook"]))
+    res["physics_overflows"] = [int(np.sum(~ok)) for ok in sound]
     if out is not None:                     # the first seed's outcomes are GAP's labels
-        first = {k: np.asarray(v) for k, v in labels[0]._asdict().items()}
-        runfiles.atomic_write(out / LABELS, lambda f: np.savez_compressed(f, **first))
+        runfiles.atomic_write(out / LABELS, lambda f: np.savez_compressed(f, **labels[0]))
         res["labels"] = LABELS
     res["wall_s"] = round(time.time() - t, 2)
+    _warn_overflows(log, sum(res["physics_overflows"]), len(labels) * res["grasps"],
+                    "evaluation episodes (the recorded grasps)")
+    rate = lambda k: np.mean([v for v in res[k] if v is not None] or [np.nan])
     log(f"greedy {manip.cfg.action_set} on {res['grasps']} recorded grasps: separated "
-        f"{np.mean(res['separated']):.3f}, dropped {np.mean(res['dropped']):.3f}, movement "
-        f"{np.mean(res['movement']):.4f} m")
+        f"{rate('separated'):.3f}, dropped {rate('dropped'):.3f}, movement "
+        f"{rate('movement'):.4f} m")
     return res
+
+
+def _label_arrays(labels) -> dict:
+    """Per-grasp labels (:class:`envs_mjx.hooks.hook_manip.GraspLabels` or ``labels.npz``'s
+    arrays) as numpy arrays, ``overflow`` (False where a file from before it lacks it) too."""
+    import numpy as np
+    lab = dict(labels._asdict() if hasattr(labels, "_asdict") else labels)
+    lab = {k: np.asarray(v) for k, v in lab.items()}
+    lab["overflow"] = np.broadcast_to(np.asarray(lab.get("overflow", False), bool),
+                                      lab["separated"].shape).copy()
+    return lab
 
 
 def _saved_policy(out: Path, manip, pcfg: dict):
@@ -491,7 +609,8 @@ def stage_evaluate(out: Path, config: dict, log) -> dict:
     for a policy trained before the policy stage recorded it."""
     old = _json(out / "config.json")
     pcfg = old.get("policy", config["policy"])
-    _, manip, arrays, _ = _task(out, pcfg["actions"])
+    _, manip, arrays, _ = _task(out, pcfg["actions"], config, "evaluate",
+                                label_batch=config["gap"]["label_batch"])
     agent = states = None
     if manip.num_actions:
         agent, states = _saved_policy(out, manip, pcfg)
@@ -525,7 +644,8 @@ def stage_gap(out: Path, config: dict, log) -> dict:
     old = _json(out / "config.json")
     pcfg = old.get("policy", config["policy"])
     gcfg = config["gap"]
-    scene, manip, arrays, _ = _task(out, pcfg["actions"])
+    scene, manip, arrays, _ = _task(out, pcfg["actions"], config, "gap",
+                                    label_batch=gcfg["label_batch"])
     if len(arrays["hook"]) == 0:
         fail(f"{out / GRASPS} holds no grasp to label")
     t0 = time.time()
@@ -534,7 +654,7 @@ def stage_gap(out: Path, config: dict, log) -> dict:
              and (out / LABELS).exists())
     if saved:                               # the policy stage's evaluation, first seed
         with np.load(out / LABELS) as z:
-            lab = {k: z[k] for k in z.files}
+            lab = _label_arrays({k: z[k] for k in z.files})
         saved = len(lab["separated"]) == len(arrays["hook"])
     if not saved:                           # a policy evaluated before it saved its labels
         policy = _load_policy(out, manip, pcfg)
@@ -542,14 +662,20 @@ def stage_gap(out: Path, config: dict, log) -> dict:
         task = gam_data.FromRestart(manip)
         lab = _jit(config, lambda g: task.label_grasps(policy, g, min(gcfg["label_batch"],
                                                                   len(arrays["hook"]))))(grasps)
-        lab = {k: np.asarray(v) for k, v in lab._asdict().items()}
+        lab = _label_arrays(lab)
         runfiles.atomic_write(out / LABELS, lambda f: np.savez_compressed(f, **lab))
     t_label = time.time() - t0
+    sound = ~lab["overflow"]            # a grasp whose episode overflowed: no label, left out
+    overflows = int(np.sum(~sound))
+    _warn_overflows(log, overflows, len(sound), "labelling episodes (the GAP labels)")
+    if not sound.any():
+        fail(f"every labelling episode's physics overflowed ({out / LABELS}): no GAP label")
     log(f"{'labels of the policy stage' if saved else 'labelled'}: {len(lab['separated'])} "
         f"grasps in {t_label:.1f} s: separated "
-        f"{lab['separated'].mean():.3f}, dropped {lab['dropped'].mean():.3f}, movement "
-        f"{lab['movement'].mean():.4f} m")
+        f"{lab['separated'][sound].mean():.3f}, dropped {lab['dropped'][sound].mean():.3f}, "
+        f"movement {lab['movement'][sound].mean():.4f} m")
     train, test = _split(arrays["scene"], gcfg["test_split"], config["seed"])
+    train, test = train & sound, test & sound
     x = np.asarray(gap.grasp_input(arrays["tip"], arrays["rot"], arrays["feature"]))
     labels = gap.Labels(*(jnp.asarray(lab[k][train], jnp.float32)
                           for k in ("separated", "dropped", "movement")))
@@ -561,7 +687,9 @@ def stage_gap(out: Path, config: dict, log) -> dict:
         serialization.msgpack_serialize(jax.device_get(params))))
     pred = jax.device_get(gap.predict(params, x[test], net))
     result = {"grasps": int(len(x)), "train": int(train.sum()), "test": int(test.sum()),
-              "label_rate": {k: float(v.mean()) for k, v in lab.items()},
+              "physics_overflows": overflows,
+              "label_rate": {k: float(lab[k][sound].mean())
+                             for k in ("separated", "dropped", "movement")},
               "auc_separated": gap.auc(pred.separated, lab["separated"][test]),
               "auc_dropped": gap.auc(pred.dropped, lab["dropped"][test]),
               "movement_mae": float(np.mean(np.abs(pred.movement - lab["movement"][test]))),
@@ -588,9 +716,10 @@ def stage_filter(out: Path, config: dict, log) -> dict:
     gcfg = old.get("gap", config["gap"])
     pcfg = old.get("policy", config["policy"])
     fcfg = config["filter"]
-    _, manip, arrays, _ = _task(out, pcfg["actions"])
+    _, manip, arrays, _ = _task(out, pcfg["actions"], config, "filter",
+                                label_batch=gcfg["label_batch"])
     with np.load(out / LABELS) as z:
-        lab = {k: z[k] for k in z.files}
+        lab = _label_arrays({k: z[k] for k in z.files})
     params = serialization.msgpack_restore((out / GAP).read_bytes())
     _, test = _split(arrays["scene"], gcfg["test_split"], config["seed"])
     index = np.flatnonzero(test)
@@ -601,20 +730,28 @@ def stage_filter(out: Path, config: dict, log) -> dict:
     t = time.time()
     metrics, outcome = jax.device_get(_jit(config, run)(
         params, gam_data.restart_grasps(arrays, index), x, fcfg["y1_min"], fcfg["y3_max"]))
+    overflow = _label_arrays(outcome)["overflow"]
+    both = ~overflow & ~lab["overflow"][index]        # episodes and labels of sound physics
     result = {"grasps": len(index), "y1_min": fcfg["y1_min"], "y3_max": fcfg["y3_max"],
+              "physics_overflows": int(np.sum(overflow)),
               "labels_agree": float(np.mean(
-                  (np.asarray(outcome.separated) == lab["separated"][index])
-                  & (np.asarray(outcome.dropped) == lab["dropped"][index]))),
+                  (np.asarray(outcome.separated) == lab["separated"][index])[both]
+                  & (np.asarray(outcome.dropped) == lab["dropped"][index])[both]))
+              if both.any() else None,
               "wall_s": round(time.time() - t, 2)}
+    _warn_overflows(log, result["physics_overflows"], len(index),
+                    "filter episodes (the held-out grasps)")
     for f in magf.FILTERS:
         m = {k: float(v) for k, v in metrics[f].items()}
         m = {k: (None if np.isnan(v) else v) for k, v in m.items()}
-        result[f] = {**m, "kept": int(m["kept"])}
+        result[f] = {**m, "kept": int(m["kept"]), "physics_overflows": int(m["physics_overflows"])}
         if f != "all":
             sep = result[f]["separated"]
             log(f"filter {f}: kept {result[f]['kept']}/{len(index)}, separated "
                 f"{'—' if sep is None else f'{sep:.3f}'} vs {result['all']['separated']:.3f} (all)")
-    log(f"the episodes agree with the GAP labels on {result['labels_agree']:.3f} of the grasps")
+    if result["labels_agree"] is not None:
+        log(f"the episodes agree with the GAP labels on {result['labels_agree']:.3f} of the "
+            "grasps")
     _update_json(out / METRICS, "filter", result)
     return result
 
@@ -628,10 +765,11 @@ def main(argv=None) -> int:
         (out / GRASPS).symlink_to((Path(config["data"]) / GRASPS).resolve())
     cli.use_compilation_cache()
     import jax
-    log = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+    log = _logger(args.quiet)
     run = {"data": stage_data, "policy": stage_policy, "gap": stage_gap, "filter": stage_filter,
            "evaluate": stage_evaluate}
-    print(f"mjxa2 gam: {config['hooks']}, stages {', '.join(config['stages'])} → {out}")
+    print(f"mjxa2 gam: {config['hooks']}, stages {', '.join(config['stages'])}, physics "
+          f"{config['physics']['impl']} → {out}")
     for stage in config["stages"]:
         t = time.time()
         _save_config(out, config, stage)
@@ -644,6 +782,14 @@ def main(argv=None) -> int:
         print(f"stage {stage} done in {time.time() - t:.1f} s: "
               + json.dumps(_short(result)), flush=True)
     return 0
+
+
+def _logger(quiet: bool):
+    """The stages' printer: everything, or (``quiet``) only the WARNING lines."""
+    def log(*a):
+        if not quiet or (a and str(a[0]).startswith("WARNING")):
+            print(*a, flush=True)
+    return log
 
 
 def _short(result: dict) -> dict:

@@ -8,6 +8,11 @@
   ``filter``): the same three rates on the kept grasps and the share discarded.
 * Training curves — the DQN's separation rate in its own (ε-greedy) training episodes over env
   steps (``policy_metrics.jsonl``), per variation and action set, SLM's greedy rate beside it.
+
+Below the Fig. 6.6 table, a WARNING line names the runs whose physics ran out of contact room
+in any stage (``physics_overflows`` in ``metrics.json``: MuJoCo Warp dropped contacts, those
+episodes were left out) and the runs, if they differ, that ran on another physics
+(``config.json`` ``physics.impl``; none recorded: MJX-JAX).
 """
 
 from __future__ import annotations
@@ -37,8 +42,26 @@ def load(run: Path) -> dict:
     curve = run / "policy_metrics.jsonl"
     epochs = ([json.loads(line) for line in curve.read_text().splitlines() if line.strip()]
               if curve.exists() else [])
+    overflows = sum(int(np.sum(section.get("physics_overflows", 0) or 0)) for section in (
+        policy, rec or {}, metrics.get("gap", {}), metrics.get("filter") or {}))
     return {"hooks": config["hooks"], "actions": actions, "name": run.name, "recorded": rec,
-            "filter": metrics.get("filter"), "epochs": epochs}
+            "filter": metrics.get("filter"), "epochs": epochs,
+            "impl": (config.get("physics") or {}).get("impl", "jax"), "overflows": overflows}
+
+
+def physics_notes(runs: list[dict]) -> list[str]:
+    """WARNING lines: runs whose physics overflowed, runs on different physics."""
+    lines = []
+    over = [f"{r['name']} ({r['overflows']})" for r in runs if r.get("overflows")]
+    if over:
+        lines.append("WARNING: the physics ran out of contact room (episodes left out) in "
+                     + ", ".join(over))
+    impls = sorted({r.get("impl", "jax") for r in runs})
+    if len(impls) > 1:
+        lines.append("WARNING: these runs ran on different physics: " + "; ".join(
+            f"{i}: " + ", ".join(r["name"] for r in runs if r.get("impl", "jax") == i)
+            for i in impls))
+    return lines
 
 
 def _ms(values) -> str:
@@ -57,7 +80,7 @@ def fig_6_6_table(runs: list[dict]) -> str:
         lines.append(f"{r['name'][:28]:28s} {r['hooks']:5s} {r['actions'].upper():7s} "
                      f"{rec['grasps']:7d} {len(rec['separated']):5d} {_ms(rec['separated']):>15s} "
                      f"{_ms(rec['dropped']):>15s} {_ms(rec['movement']):>15s}")
-    return "\n".join(lines)
+    return "\n".join(lines + physics_notes(runs))
 
 
 def fig_6_7_table(runs: list[dict]) -> str:
