@@ -142,3 +142,29 @@ def test_filter_stage_runs_the_policy_on_the_held_out_grasps(tmp_path, monkeypat
         assert res[s]["kept"] == int(np.sum(gap.keep(pred, s, 0.5, 0.0)))
     saved = json.loads((tmp_path / cli_gam.METRICS).read_text())["filter"]["I"]
     assert saved == pytest.approx(res["I"], abs=1e-6)
+
+
+class _ToyOverflowing(_Toy):
+    """:class:`_Toy` whose episodes from grasps with v > 0.5 overflowed (MuJoCo Warp)."""
+
+    def rollout(self, grasp, policy, key):
+        _, o = super().rollout(grasp, policy, key)
+        return None, o._replace(overflow=grasp.data > 0.5)
+
+
+def test_algorithm3_leaves_overflowed_episodes_out_of_the_rates():
+    """Kept / discarded are GAP's decisions; the rates are over the kept episodes whose physics
+    did not overflow, ``physics_overflows`` counts the kept ones that did."""
+    from mjxa2.gam import magf
+    _, grasps, x, cfg, params, policy = _toy_setup()
+    toy = _ToyOverflowing()
+    metrics, out = jax.jit(magf.make_algorithm3(toy, policy, cfg, batch_size=16))(
+        params, grasps, x, 0.0, 1.0)
+    v = np.asarray(grasps.data)
+    sound = v <= 0.5
+    np.testing.assert_array_equal(np.asarray(out.overflow), ~sound)
+    m = metrics["all"]
+    assert int(m["kept"]) == len(v) and int(m["physics_overflows"]) == int((~sound).sum()) > 0
+    alone = _Toy().label_grasps(policy, jax.tree.map(lambda a: a[sound], grasps))
+    for k in ("separated", "dropped", "movement"):
+        assert float(m[k]) == pytest.approx(float(np.mean(getattr(alone, k))), abs=1e-6)

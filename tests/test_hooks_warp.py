@@ -3,7 +3,7 @@ other hook tests pin (and bitwise the values recorded below); under MuJoCo Warp 
 kernels, skipped without warp-lang) the contact reads — deepest penetration, hook-to-hook
 distance, both fingers on a hook — pick each world's contacts out of the shared pool and agree
 with MJX-JAX's on the same states, the pool is sized from the batch and an undersized one is
-reported as an overflow."""
+reported as an overflow, by the data and by an episode's outcome."""
 
 import dataclasses
 
@@ -187,6 +187,25 @@ def test_warp_overflow_is_reported_per_world():
             return s.physics_overflow(d), s.physics_overflow(mjx.step(s.sys, d))
         for over in jax.jit(jax.vmap(run))(state):
             assert bool(np.any(over)) == want
+
+
+@needs_warp
+def test_warp_overflowed_episodes_are_flagged():
+    """Labelling episodes (SLM: the lift, shortened) from eight restart states at once: with
+    MuJoCo Warp's pool sized for one world the outcomes report the overflow
+    (``GraspLabels.overflow``, which the GAM stages leave out and count); sized for the eight,
+    as ``stage_worlds`` sizes a label batch, none does."""
+    state = None
+    for worlds, want in ((1, True), (8, False)):
+        s = hooks.HookScene(hooks.HookConfig(task="2C", impl="warp", worlds=worlds,
+                                             lift_steps=4, hold_steps=2))
+        if state is None:
+            state = jax.tree.map(lambda x: np.concatenate([x] * 4), settled_states(s))
+        task = gam_data.FromRestart(hm.HookManip(s, hm.ManipConfig(action_set="SLM")))
+        grasps = hm.Grasp(data=state, hook=jnp.zeros(8, jnp.int32))
+        labels = jax.jit(lambda g: task.label_grasps(lambda obs: jnp.zeros((), jnp.int32), g))(
+            grasps)
+        assert bool(np.any(labels.overflow)) == want
 
 
 def test_pipeline_sizes_the_warp_batch():
