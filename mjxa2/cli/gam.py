@@ -24,7 +24,16 @@ and CM are trained and compared on one data set (``experiments/gam_tables.sh``; 
 prints and draws Fig. 6.6 / 6.7). Every stage adds its section to ``metrics.json`` and its
 settings to ``config.json`` in ``--out``. Defaults are the thesis scale (250000 recorded grasps,
 from at most 40000 scenes; DQN 2e6 env steps; GAP 10000 steps); every number can be lowered for
-a smoke run. Bad input exits with code 2 and one line, before any compilation.
+a smoke run; the options are the fields of the stages' config dataclasses (their defaults, their
+docstrings as help; :func:`record_preset`). Bad input exits with code 2 and one line, before any
+compilation.
+
+``--physics-impl jax|warp|auto`` (default auto: warp on an NVIDIA GPU when warp-lang imports, else
+jax): the hook scenes' physics, recorded in ``config.json`` (``physics.impl``) and used by every
+later stage in ``--out`` and by a run on its ``--data`` (auto keeps it, another choice exits 2);
+MuJoCo Warp's batch is each stage's own (:func:`mjxa2.gam.data.stage_worlds`). An episode whose
+physics ran out of contact room (MuJoCo Warp) is left out and counted (``physics_overflows``), with
+a WARNING line, also under ``--quiet``.
 
 CPU smoke run (2C, 8 scenes; about 3 minutes cold on 2 cores, most of it compiling)::
 
