@@ -281,6 +281,7 @@ def test_eval_gam_warns_of_overflows_and_mixed_physics(tmp_path):
                          "grasps": 10, "physics_overflows": [over]}}}))
         runs.append(report.load(run))
     text = report.fig_6_6_table(runs)
-    assert "WARNING: the physics ran out of contact room (episodes left out) in b (6)" in text
+    assert "WARNING: the physics ran out of contact room (episodes left out) in b (policy 3, " \
+        "evaluation 3)" in text
     assert "WARNING: these runs ran on different physics: jax: a; warp: b" in text
     assert "WARNING" not in report.fig_6_6_table(runs[:1])

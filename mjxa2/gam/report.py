@@ -42,17 +42,22 @@ def load(run: Path) -> dict:
     curve = run / "policy_metrics.jsonl"
     epochs = ([json.loads(line) for line in curve.read_text().splitlines() if line.strip()]
               if curve.exists() else [])
-    overflows = sum(int(np.sum(section.get("physics_overflows", 0) or 0)) for section in (
-        policy, rec or {}, metrics.get("gap", {}), metrics.get("filter") or {}))
+    overflows = {stage: int(np.sum(section.get("physics_overflows", 0) or 0))
+                 for stage, section in (("policy", policy), ("evaluation", rec or {}),
+                                        ("gap", metrics.get("gap", {})),
+                                        ("filter", metrics.get("filter") or {}))}
     return {"hooks": config["hooks"], "actions": actions, "name": run.name, "recorded": rec,
             "filter": metrics.get("filter"), "epochs": epochs,
             "impl": (config.get("physics") or {}).get("impl", "jax"), "overflows": overflows}
 
 
 def physics_notes(runs: list[dict]) -> list[str]:
-    """WARNING lines: runs whose physics overflowed, runs on different physics."""
+    """WARNING lines: runs whose physics overflowed (episodes per stage: the policy stage's
+    training, its evaluation, the gap stage's labels — the evaluation's first seed, where it
+    took them — and the filter), runs on different physics."""
     lines = []
-    over = [f"{r['name']} ({r['overflows']})" for r in runs if r.get("overflows")]
+    over = [f"{r['name']} (" + ", ".join(f"{k} {n}" for k, n in r["overflows"].items() if n)
+            + ")" for r in runs if any(r.get("overflows", {}).values())]
     if over:
         lines.append("WARNING: the physics ran out of contact room (episodes left out) in "
                      + ", ".join(over))
