@@ -13,10 +13,12 @@ gripper tip and a finger width.
   by linear interpolation over the substeps (no impulse on a held block). Two slide fingers
   under position control (kp 300, ``finger_kp``): the target pad distance from the centre is
   ``(a[3] + 1) / 2 · 0.035``, so the finger width (pad to pad) lies in [0, 0.07] and reads
-  0.03 when a block is held. The gripper's origin is the grasp centre ("tip").
+  0.03 when a block is held. The gripper's origin is the grasp centre ("tip"). A finger's
+  inner face (its pad) lies at its joint's value from the centre, whatever its shape.
 * **Geoms chosen for MJX speed**: the table is a plane (plane–box is the cheapest box
   contact), fingers are capsules (capsule–box, not the costly box–box; one per finger, two
-  with ``finger_pad_dx``), blocks stay boxes (flat faces for stacking). contype/conaffinity
+  with ``finger_pad_dx``) unless ``finger_shape="box"`` asks for the authors' finger boxes,
+  blocks stay boxes (flat faces for stacking). contype/conaffinity
   bits keep the candidate pairs to the ones that matter: 1 static (table, chest walls), 2
   movable objects, 4 fingers; fingers touch objects only (the workspace floor keeps them off
   the table), the gripper body touches nothing.
@@ -56,10 +58,23 @@ WORKSPACE_LO = (-0.67, -0.20, BLOCK_Z)
 WORKSPACE_HI = (-0.37, 0.20, 0.55)
 FINGER_MAX = 0.035                      # pad distance from the centre when fully open
 FINGER_RADIUS = 0.008
+#: half sizes (x, y, z) of the authors' finger box (``iiwa14_parallel_jaw.urdf``, v1.2, links
+#: ``iiwa_gripper_finger{1,2}``: collision ``<box size="0.025, 0.01, 0.08"/>``, full sizes; y is
+#: the closing axis), for ``SceneConfig.finger_shape="box"``
+FINGER_BOX_HALF = (0.0125, 0.005, 0.04)
+#: the finger box's centre above the tip (m): the URDF puts the finger link (the box's centre)
+#: 0.055 + 0.04 = 0.095 below ``iiwa_link_7`` and the tip 0.12 below it, so the box reaches
+#: 0.015 below the tip (a resting block's bottom when the tip is at its centre) and 0.065 above
+FINGER_BOX_Z = 0.025
 COLORS = ("0.2 0.3 0.9 1", "0.2 0.8 0.3 1", "0.9 0.2 0.2 1", "0.9 0.8 0.2 1")
 
 # contype / conaffinity bits: static, movable objects, fingers
 STATIC, OBJECT, FINGER = 1, 2, 4
+
+SOLVER_LOOPS = ("while", "fixed")
+FINGER_SHAPES = ("capsule", "box")
+TARGETS = ("mocap", "tip")
+IMPLS = ("jax", "warp", "auto")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,8 +134,22 @@ class SceneConfig:
     along x like the authors' box fingers (the A2 tasks: 0.0125, :data:`A2_SCENE`; one capsule
     lets a block grasped 1.25 cm off its centre turn ≈ 11° and one at 1.5 cm, where the capsule
     meets its edge, flip out: ``tests/test_blocks.py``; two cost ≈ 17 % more CPU physics,
-    ``bench/finger_pads_cost.py``). GAM's contact
-    reads (``hook_manip.finger_geoms``) and grasp checks (``mjxa2/gam/grasp_sampler.py``) assume one."""
+    ``bench/finger_geometry.py``). GAM's contact
+    reads (``hook_manip.finger_geoms``) and grasp checks (``mjxa2/gam/grasp_sampler.py``) assume one.
+    Capsule fingers only: with ``finger_shape="box"`` it must be 0"""
+    finger_shape: str = "capsule"
+    """``capsule``: each finger one vertical capsule (radius 0.008, half-length 0.015, centre
+    0.01 above the tip), or two with ``finger_pad_dx``. ``box``: each finger one box of the
+    authors' size, 0.025 (x) × 0.01 (y, the closing axis) × 0.08 (z) m full sizes
+    (:data:`FINGER_BOX_HALF`, ``iiwa14_parallel_jaw.urdf``), placed so that its inner face lies
+    where the capsule's surface was — the box's centre 0.005 m outward of the joint's value, so
+    that each finger's ``(a[3] + 1) / 2 · finger_max`` is still its pad's distance from the
+    centre and the finger width is pad to pad — with its centre 0.025 m above the tip as in the
+    URDF (:data:`FINGER_BOX_Z`: from 0.015 m below the tip to 0.065 m above it); mass 0.02 kg,
+    contype / conaffinity and friction as the capsule's. A finger on a block is then a box–box
+    contact (MJX-JAX: 4 contact slots per pair, MuJoCo Warp: up to 8, :func:`physics_capacity`;
+    the cost: ``bench/finger_geometry.py``). GAM's grasp checks
+    (``mjxa2/gam/grasp_sampler.py``) assume the capsule"""
     solver_loop: str = "while"
     """``while``: MJX's solver loop (data-dependent, its predicate read on the host each iteration
     on a GPU); ``fixed``: the same iterations as a loop of known trip count, the same result
@@ -134,18 +163,24 @@ class SceneConfig:
     flattened, e.g. members × envs: MuJoCo Warp allocates contacts for the whole batch
     (``naconmax``), so it must be known when the data is made (:func:`physics_capacity`)"""
 
+    def __post_init__(self):
+        if self.finger_shape not in FINGER_SHAPES:
+            raise ValueError(f"finger_shape must be one of {', '.join(FINGER_SHAPES)}, "
+                             f"got {self.finger_shape!r}")
+        if self.finger_shape == "box" and self.finger_pad_dx != 0:
+            raise ValueError(f"finger_pad_dx applies to capsule fingers: finger_shape box needs "
+                             f"finger_pad_dx 0, got {self.finger_pad_dx:g} (A2_SCENE has 0.0125; "
+                             f"replace both, or use with_physics(finger_shape='box'))")
+
 
 #: the A2 tasks' scene (BlockStack, ChestPush, ChestPickAndPlace), as pybullet_multigoal_gym v1.2
 #: has it (docs/ab_physics.md): the block's inertia 3 × the solid cube's (``block.urdf``
 #: ``<inertia_scaling>`` 3), the target accumulating (``kuka.py`` ``end_effector_target``), finger
 #: pads 0.025 wide along x (``iiwa14_parallel_jaw.urdf``: finger boxes 0.025 × 0.01 × 0.08) as
-#: two capsules per finger at x = ±0.0125 — what keeps a block grasped 1.5 cm off its centre level.
+#: two capsules per finger at x = ±0.0125 — what keeps a block grasped 1.5 cm off its centre level
+#: (the boxes themselves: ``finger_shape="box"``, with ``finger_pad_dx`` 0).
 #: The block's mass stays 0.05 kg (theirs: 2 kg; see ``SceneConfig.block_mass``).
 A2_SCENE = SceneConfig(block_inertia_scaling=3.0, target="mocap", finger_pad_dx=0.0125)
-
-SOLVER_LOOPS = ("while", "fixed")
-TARGETS = ("mocap", "tip")
-IMPLS = ("jax", "warp", "auto")
 
 
 def warp_available() -> bool:
@@ -187,9 +222,10 @@ _PAIR_CONTACTS = {frozenset({"plane", "box"}): 4, frozenset({"plane", "capsule"}
 def physics_capacity(m: mujoco.MjModel) -> tuple[int, int]:
     """(contacts, constraint rows) one world of ``m`` can need at most: every geom pair that
     may collide (contype/conaffinity, not within one body, not parent–child unless the parent
-    is the world) at the most contacts its types make (:data:`_PAIR_CONTACTS`, 8 for others),
-    each contact ``2 (condim − 1)`` pyramidal rows (1 for condim 1), plus the equality and
-    joint-limit rows. MuJoCo Warp's ``naconmax`` is the first times the worlds of a call, its
+    is the world) at the most contacts its types make (:data:`_PAIR_CONTACTS`, 8 for others;
+    box–box — ``finger_shape="box"`` fingers on a block — 8, MuJoCo's and MuJoCo Warp's most,
+    where MJX-JAX keeps 4), each contact ``2 (condim − 1)`` pyramidal rows (1 for condim 1),
+    plus the equality and joint-limit rows. MuJoCo Warp's ``naconmax`` is the first times the worlds of a call, its
     ``njmax`` the second: an upper bound, so a contact can never be dropped for room."""
     names = {int(v): k.removeprefix("mjGEOM_").lower()
              for k, v in mujoco.mjtGeom.__members__.items()}
@@ -236,14 +272,17 @@ def with_physics(cfg: SceneConfig, substeps: int | None = None,
                  solver: tuple[int, int] | None = None,
                  finger_kp: float | None = None,
                  finger_pad_dx: float | None = None,
-                 solver_loop: str | None = None) -> SceneConfig:
+                 solver_loop: str | None = None,
+                 finger_shape: str | None = None) -> SceneConfig:
     """``cfg`` with ``substeps`` physics steps per control step (the control period kept, so the
     timestep becomes period / substeps) and / or ``solver`` = (iterations, ls_iterations).
     At 0.04 s: 6 substeps (0.00667 s) solve the scripted tasks as 10 do, 5 (0.008 s) go unstable
     (``bench/solver_settings.py``). ``finger_kp``: the fingers' actuator gain (at 0.004 s, 1000
     is stable with the 0.02 kg fingers, 3000 is not; at 0.00667 s, 1000 is not either:
     ``experiments/probes/uof_place_physics.py``). ``finger_pad_dx``: two capsules per finger at x = ±dx;
-    ``solver_loop``: ``while`` or ``fixed`` (:mod:`envs_mjx.gripper.fixed_solver`)."""
+    ``solver_loop``: ``while`` or ``fixed`` (:mod:`envs_mjx.gripper.fixed_solver`);
+    ``finger_shape``: ``capsule`` or ``box`` (``SceneConfig.finger_shape``; ``box`` sets
+    ``finger_pad_dx`` to 0 where none is given: a nonzero one given with it is a ValueError)."""
     if substeps is not None:
         period = cfg.timestep * cfg.substeps
         cfg = dataclasses.replace(cfg, substeps=substeps, timestep=period / substeps)
@@ -251,8 +290,15 @@ def with_physics(cfg: SceneConfig, substeps: int | None = None,
         cfg = dataclasses.replace(cfg, iterations=solver[0], ls_iterations=solver[1])
     if finger_kp is not None:
         cfg = dataclasses.replace(cfg, finger_kp=float(finger_kp))
-    if finger_pad_dx is not None:
-        cfg = dataclasses.replace(cfg, finger_pad_dx=float(finger_pad_dx))
+    if finger_shape is not None and finger_shape not in FINGER_SHAPES:
+        raise ValueError(f"finger_shape must be one of {', '.join(FINGER_SHAPES)}, "
+                         f"got {finger_shape!r}")
+    shape = cfg.finger_shape if finger_shape is None else finger_shape
+    if finger_pad_dx is None and finger_shape == "box":
+        finger_pad_dx = 0.0
+    if finger_pad_dx is not None or finger_shape is not None:
+        pad = cfg.finger_pad_dx if finger_pad_dx is None else float(finger_pad_dx)
+        cfg = dataclasses.replace(cfg, finger_pad_dx=pad, finger_shape=shape)
     if solver_loop is not None:
         if solver_loop not in SOLVER_LOOPS:
             raise ValueError(f"solver_loop must be one of {SOLVER_LOOPS}, got {solver_loop!r}")
@@ -282,11 +328,15 @@ def scene_xml(objects: str, cfg: SceneConfig, extra: str = "") -> str:
     r = FINGER_RADIUS
     finger = (f'type="capsule" size="{r} 0.015" mass="0.02" rgba="0.3 0.3 0.3 1" '
               f'contype="{FINGER}" conaffinity="{OBJECT}" friction="1 0.005 0.0001"')
+    hx, hy, hz = FINGER_BOX_HALF
+    box = finger.replace(f'type="capsule" size="{r} 0.015"', f'type="box" size="{hx} {hy} {hz}"')
     dx = cfg.finger_pad_dx
     f = cfg.finger_force
     force = f' forcerange="{-f} {f}"' if f > 0 else ""
 
     def pads(name, y):
+        if cfg.finger_shape == "box":      # inner face at the body's y = 0, as the capsule's
+            return f'<geom name="{name}" pos="0 {hy if y > 0 else -hy} {FINGER_BOX_Z}" {box}/>'
         if dx <= 0:
             return f'<geom name="{name}" pos="0 {y} 0.01" {finger}/>'
         return "".join(f'<geom name="{name}{k}" pos="{x} {y} 0.01" {finger}/>'
