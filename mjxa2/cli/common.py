@@ -93,8 +93,9 @@ def check_run_options(prog: str, args) -> None:
 
 def add_physics_options(p: argparse.ArgumentParser) -> None:
     """``--substeps`` and ``--solver``: cheaper physics for the gripper tasks; ``--finger-kp``:
-    stiffer fingers; ``--finger-pad``: two capsules per finger (wide pads); ``--solver-loop``:
-    the solver's iterations as a loop of known trip count (same physics)."""
+    stiffer fingers; ``--finger-pad``: two capsules per finger (wide pads); ``--finger-shape``:
+    capsule or the authors' box fingers; ``--solver-loop``: the solver's iterations as a loop of
+    known trip count (same physics)."""
     p.add_argument("--substeps", type=int, default=None,
                    help="gripper tasks: physics steps per 0.04 s control step (default 10)")
     p.add_argument("--solver", default=None, metavar="IT/LS",
@@ -105,6 +106,10 @@ def add_physics_options(p: argparse.ArgumentParser) -> None:
                    help="gripper tasks: two capsules per finger at x = ±DX m, a pad wide "
                         "along x; 0: one capsule (default: 0.0125 for the A2 tasks, the "
                         "authors' 0.025 m pads; one capsule for the UOF tasks)")
+    p.add_argument("--finger-shape", default=None, metavar="SHAPE",
+                   help="gripper tasks: capsule (the default: one capsule per finger, or the "
+                        "--finger-pad pair) or box (each finger the authors' 0.025 x 0.01 x "
+                        "0.08 m box; no --finger-pad)")
     p.add_argument("--physics-impl", default="auto", metavar="IMPL",
                    help="gripper tasks: jax (MJX-JAX), warp (MuJoCo Warp) or auto (the "
                         "default: warp on an NVIDIA GPU when warp-lang is installed, else jax); "
@@ -117,11 +122,13 @@ def add_physics_options(p: argparse.ArgumentParser) -> None:
 
 def physics_options(args, task: str, prog: str) -> dict | None:
     """The run config's ``physics`` (``{"substeps", "solver", "impl"[, "finger_kp"][,
-    "finger_pad_dx"][, "solver_loop"]}``) from ``--substeps`` / ``--solver`` / ``--finger-kp`` /
-    ``--finger-pad`` / ``--solver-loop`` / ``--physics-impl`` (resolved:
+    "finger_pad_dx"][, "finger_shape"][, "solver_loop"]}``) from ``--substeps`` / ``--solver`` /
+    ``--finger-kp`` / ``--finger-pad`` / ``--finger-shape`` / ``--solver-loop`` /
+    ``--physics-impl`` (resolved:
     :func:`envs_mjx.gripper.scene.resolve_impl`), or None for the default physics on MJX-JAX; bad values
     exit with code 2 before anything is compiled."""
     kp, pad, loop = args.finger_kp, args.finger_pad, args.solver_loop
+    shape = getattr(args, "finger_shape", None)
     impl = getattr(args, "physics_impl", "auto")
     import envs_mjx
     from envs_mjx.gripper import scene
@@ -129,17 +136,22 @@ def physics_options(args, task: str, prog: str) -> dict | None:
         fail(prog, f"unknown --physics-impl {impl!r}; valid: {', '.join(scene.IMPLS)}")
     if not hasattr(envs_mjx.default_config(task), "scene"):
         if args.substeps is None and args.solver is None and kp is None and pad is None \
-                and loop is None and impl == "auto":
+                and shape is None and loop is None and impl == "auto":
             return None
         gripper = [n for n in envs_mjx.names() if hasattr(envs_mjx.default_config(n), "scene")]
-        fail(prog, f"--substeps / --solver / --finger-kp / --finger-pad / --solver-loop / "
-                   f"--physics-impl apply to the gripper tasks; valid: {', '.join(gripper)}")
+        fail(prog, f"--substeps / --solver / --finger-kp / --finger-pad / --finger-shape / "
+                   f"--solver-loop / --physics-impl apply to the gripper tasks; valid: "
+                   f"{', '.join(gripper)}")
     if args.substeps is not None and args.substeps < 1:
         fail(prog, f"--substeps must be >= 1, got {args.substeps}")
     if kp is not None and not kp > 0:
         fail(prog, f"--finger-kp must be > 0 (N/m), got {kp}")
     if pad is not None and not 0 <= pad <= 0.03:
         fail(prog, f"--finger-pad must be in [0, 0.03] m (0: one capsule per finger), got {pad}")
+    if shape is not None and shape not in scene.FINGER_SHAPES:
+        fail(prog, f"unknown --finger-shape {shape!r}; valid: {', '.join(scene.FINGER_SHAPES)}")
+    if shape == "box" and pad is not None:
+        fail(prog, "--finger-pad applies to capsule fingers, not to --finger-shape box")
     if loop is not None and loop not in scene.SOLVER_LOOPS:
         fail(prog, f"unknown --solver-loop {loop!r}; valid: {', '.join(scene.SOLVER_LOOPS)}")
     try:
@@ -151,13 +163,15 @@ def physics_options(args, task: str, prog: str) -> dict | None:
     except ValueError as e:
         fail(prog, str(e))
     if args.substeps is None and args.solver is None and kp is None and pad is None \
-            and loop is None and impl == "jax":
+            and shape is None and loop is None and impl == "jax":
         return None        # the default physics (a config without ``physics`` runs MJX-JAX)
     physics = {"substeps": args.substeps, "solver": solver, "impl": impl}
     if kp is not None:
         physics["finger_kp"] = kp
     if pad is not None:
         physics["finger_pad_dx"] = pad
+    if shape is not None:
+        physics["finger_shape"] = shape
     if loop is not None:
         physics["solver_loop"] = loop
     return physics
@@ -244,8 +258,8 @@ def _restore(default, saved):
 def make_env(config: dict, worlds: int | None = None, **overrides):
     """The run's task: its recorded task config (``env``, :func:`saved_task_config`; a new run:
     the task's default) with its ``physics`` (``--substeps``, ``--solver``, ``--finger-kp``,
-    ``--finger-pad``, ``--solver-loop``, ``--physics-impl``; a config without ``impl`` ran on
-    MJX-JAX); ``worlds``: the largest batch of one physics call (default
+    ``--finger-pad``, ``--finger-shape``, ``--solver-loop``, ``--physics-impl``; a config
+    without ``impl`` ran on MJX-JAX); ``worlds``: the largest batch of one physics call (default
     :func:`physics_worlds`; MuJoCo Warp only); ``overrides``: more task-config fields (e.g.
     ``episode_length``)."""
     import dataclasses
@@ -260,7 +274,7 @@ def make_env(config: dict, worlds: int | None = None, **overrides):
         cfg = scene.with_physics(task_cfg.scene, physics["substeps"],
                                  physics["solver"] and tuple(physics["solver"]),
                                  physics.get("finger_kp"), physics.get("finger_pad_dx"),
-                                 physics.get("solver_loop"))
+                                 physics.get("solver_loop"), physics.get("finger_shape"))
         impl = physics.get("impl", "jax")
         if impl == "warp" and worlds is None:
             worlds = physics_worlds(config, envs_mjx.make(config["task"]).num_subgoals)
