@@ -34,7 +34,10 @@ from bench.common import commit  # noqa: E402
 from envs_mjx.gripper import scene  # noqa: E402
 
 
-def solved(env, n, seed=0):
+def scripted_program(env, n):
+    """The jitted program ``key → (hit, fault, overflow)``: ``n`` resets and the task's scripted
+    controller over an episode (its test length for the UOF stacking tasks), each a (steps, n)
+    array: the final goal achieved, a physics fault, MuJoCo Warp out of room."""
     def run(key):
         s = jax.vmap(env.reset)(jax.random.split(key, n))
 
@@ -45,7 +48,13 @@ def solved(env, n, seed=0):
                          jax.vmap(env.physics_overflow)(nxt))
         steps = getattr(env.config, "test_episode_length", env.episode_length)
         return jax.lax.scan(body, s, None, length=steps)[1]
-    f = jax.jit(run)
+    return jax.jit(run)
+
+
+def solved(env, n, seed=0):
+    """(episodes solved, with a physics fault, overflowed, the wall of one batch after the
+    compiling one) of :func:`scripted_program`."""
+    f = scripted_program(env, n)
     jax.block_until_ready(f(jax.random.PRNGKey(seed + 1)))
     t = time.perf_counter()
     hit, fault, over = jax.block_until_ready(f(jax.random.PRNGKey(seed)))
