@@ -30,12 +30,13 @@ import pytest  # noqa: E402
 #: ``@pytest.mark.xdist_group(NAME)``) in a cold-cache run of the suite on a 2-core machine
 #: shared with other jobs (≈ 3× CI's times; only their order matters): the heaviest groups are
 #: handed out first, so that no worker starts a long group when the other is nearly done. The
-#: first seven were measured; the MJX task files and the trained-run video are estimates. A group
+#: first seven were measured (cli_benches: 330 s + 60 s for the finger-geometry bench's smoke
+#: run, timed alone); the MJX task files and the trained-run video are estimates. A group
 #: missing here counts as 0 s (the groups go last, by name).
 GROUP_SECONDS = {
-    "cli_uof": 660, "cli_hac": 350, "cli_benches": 330, "test_uof": 240, "test_reliability": 225,
+    "cli_uof": 660, "cli_hac": 350, "cli_benches": 390, "test_uof": 240, "test_reliability": 225,
     "test_cli": 220, "test_gam_pipeline": 190, "test_hooks_warp": 80,
-    "render_video": 250, "test_stacking": 180, "test_chest": 150, "test_blocks": 150,
+    "render_video": 250, "test_stacking": 180, "test_chest": 220, "test_blocks": 250,
     "test_hook_manip": 150, "test_grasping": 150, "test_hooks": 120, "test_loop": 120,
 }
 

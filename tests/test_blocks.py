@@ -211,6 +211,13 @@ def probes(env):
     return grasp_probe(env), grasp_probe(envs_mjx.make("block_stack", scene=OLD_SCENE))
 
 
+@pytest.fixture(scope="module")
+def box_probe(env):
+    """:func:`grasp_probe` with the authors' box fingers (``SceneConfig.finger_shape="box"``)."""
+    box = scene.with_physics(env.scene, finger_shape="box")
+    return grasp_probe(envs_mjx.make("block_stack", scene=box))
+
+
 def test_block_inertia_is_the_authors_scaled_cube(env):
     """PyBullet loads the authors' block.urdf (2 kg, ``<inertia>`` 0.1, ``<inertia_scaling>``
     3, no URDF_USE_INERTIA_FROM_FILE) with 3 × the solid cube's inertia (getDynamicsInfo:
@@ -241,3 +248,13 @@ def test_off_centre_grasp_lifts_level(probes):
     new, old = probes
     assert np.all(new["rise"] > 0.15) and np.all(new["turn"] < 3.0), new
     assert old["turn"][1] > 5.0 and (old["turn"][2] > 45.0 or old["rise"][2] < 0.05), old
+
+
+def test_off_centre_grasp_lifts_level_with_box_fingers(probes, box_probe):
+    """The authors' finger boxes themselves (0.025 m wide along x) lift a block grasped 1.25
+    and 1.5 cm off its centre level, as the two-capsule pads do (on this CPU: 1.1° / 1.4°
+    with the boxes, 0.17° / 1.7° with the pads), and hold it without sinking."""
+    pads, _ = probes
+    assert np.all(box_probe["rise"] > 0.15) and np.all(box_probe["turn"] < 3.0), box_probe
+    assert np.all(np.abs(box_probe["held_drop"]) < 0.0003), box_probe
+    assert np.all(np.abs(box_probe["turn"] - pads["turn"]) < 2.0), (box_probe, pads)

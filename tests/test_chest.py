@@ -17,11 +17,9 @@ SIZES = {"chest_push": (7, 3, 0.12), "chest_pick_and_place": (8, 4, 0.10)}
 pytestmark = pytest.mark.slow
 
 
-@pytest.fixture(scope="module", params=sorted(SIZES))
-def task(request):
-    """(name, env, reset states, last state, per-step rollout records, jitted vmapped step)."""
-    env = envs_mjx.make(request.param)
-
+def scripted_rollout(env):
+    """One compiled program: N resets and the scripted controller over an episode; (reset
+    states, last state, per-step records as numpy arrays)."""
     def run(key):
         s0 = jax.vmap(env.reset)(jax.random.split(key, N))
 
@@ -42,7 +40,14 @@ def task(request):
         return s0, last, out
 
     s0, last, out = jax.jit(run)(jax.random.PRNGKey(0))
-    return request.param, env, s0, last, jax.tree.map(np.asarray, out), jax.jit(jax.vmap(env.step))
+    return s0, last, jax.tree.map(np.asarray, out)
+
+
+@pytest.fixture(scope="module", params=sorted(SIZES))
+def task(request):
+    """(name, env, reset states, last state, per-step rollout records, jitted vmapped step)."""
+    env = envs_mjx.make(request.param)
+    return (request.param, env, *scripted_rollout(env), jax.jit(jax.vmap(env.step)))
 
 
 def test_shapes_and_reset_layout(task):
@@ -197,3 +202,63 @@ def test_chest_y_range_option_draws_the_chest_y():
     np.testing.assert_allclose(np.asarray(s0.pipeline_state.qpos[:, env._chest_qpos]), cp[:, 1])
     np.testing.assert_allclose(np.asarray(s0.obs["desired_goal"][:, 1:3]),
                                cp[:, :2] + [0.05, 0.0], atol=1e-6)
+
+
+def test_finger_shape_box_builds_the_authors_finger_boxes():
+    """``SceneConfig.finger_shape="box"``: each finger one box of the authors' full size 0.025 ×
+    0.01 × 0.08 m (``iiwa14_parallel_jaw.urdf``), its inner face where the capsule's surface is
+    (so the joints' sum is still the pad-to-pad width), reaching from 0.015 below the tip to
+    0.065 above it, with the capsule's mass, contact bits and friction; an unknown shape, and
+    the box with the A2 tasks' capsule pads, are refused."""
+    import dataclasses
+
+    import mujoco
+
+    base = envs_mjx.default_config("chest_pick_and_place").scene
+    cfg = scene.with_physics(base, finger_shape="box")
+    assert (cfg.finger_shape, cfg.finger_pad_dx) == ("box", 0.0)
+    assert scene.with_physics(base, finger_shape="capsule") == base      # the pads stay
+    box = envs_mjx.make("chest_pick_and_place", scene=cfg).mj_model
+    capsule = envs_mjx.make("chest_pick_and_place",
+                            scene=dataclasses.replace(base, finger_pad_dx=0.0)).mj_model
+    assert box.ngeom == capsule.ngeom
+    for f, side in (("finger_l", 1.0), ("finger_r", -1.0)):
+        g, c = box.geom(f).id, capsule.geom(f).id
+        assert box.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX
+        assert capsule.geom_type[c] == mujoco.mjtGeom.mjGEOM_CAPSULE
+        np.testing.assert_allclose(2 * box.geom_size[g], [0.025, 0.01, 0.08])
+        inner = box.geom_pos[g, 1] - side * box.geom_size[g, 1]
+        assert abs(inner) < 1e-9
+        assert abs(capsule.geom_pos[c, 1] - side * capsule.geom_size[c, 0]) < 1e-9
+        z = box.geom_pos[g, 2] + np.array([-1, 1]) * box.geom_size[g, 2]
+        np.testing.assert_allclose(z, [-0.015, 0.065], atol=1e-9)
+        assert box.body_mass[box.body(f).id] == capsule.body_mass[capsule.body(f).id] == 0.02
+        for a in ("geom_contype", "geom_conaffinity", "geom_friction", "geom_condim"):
+            np.testing.assert_array_equal(getattr(box, a)[g], getattr(capsule, a)[c])
+    # the fingers at 0.012 from the centre: the boxes' inner faces are 0.024 apart
+    d = mujoco.MjData(box)
+    for f in ("finger_l", "finger_r"):
+        d.qpos[box.jnt_qposadr[box.joint(f).id]] = 0.012
+    mujoco.mj_kinematics(box, d)
+    faces = [d.geom_xpos[box.geom(f).id, 1] - s * 0.005 for f, s in (("finger_l", 1), ("finger_r", -1))]
+    assert abs(faces[0] - faces[1] - 0.024) < 1e-9
+    with pytest.raises(ValueError, match="finger_shape must be one of capsule, box"):
+        dataclasses.replace(base, finger_shape="sphere")
+    with pytest.raises(ValueError, match="finger_pad_dx applies to capsule fingers"):
+        dataclasses.replace(base, finger_shape="box")               # A2_SCENE's pads
+    with pytest.raises(ValueError, match="finger_pad_dx applies to capsule fingers"):
+        scene.with_physics(base, finger_pad_dx=0.0125, finger_shape="box")
+    with pytest.raises(ValueError, match="finger_shape must be one of"):
+        scene.with_physics(base, finger_shape="sphere")
+
+
+def test_scripted_pick_and_place_with_box_fingers():
+    """With the authors' box fingers the ChestPickAndPlace scripted controller still picks the
+    block, lifts it above the chest (the third subgoal) and puts it in, as with the pads."""
+    base = envs_mjx.default_config("chest_pick_and_place").scene
+    env = envs_mjx.make("chest_pick_and_place", scene=scene.with_physics(base, finger_shape="box"))
+    _, last, out = scripted_rollout(env)
+    hit, final = out["hit"], out["final"]                      # (T, N, I), (T, N)
+    assert not out["fault"].any() and out["finite"].all()
+    assert hit[:, :, 2].any(axis=0).sum() >= 6, hit[:, :, 2].any(axis=0)   # lifted above the chest
+    assert final.any(axis=0).sum() >= 6, final.any(axis=0)

@@ -52,6 +52,11 @@ def fails(capsys, argv, match):
     (["--substeps", "6"], "apply to the gripper tasks; valid: block_stack"),
     (["--task", "chest_push", "--agent", "ddpg", "--solver", "2"], "--solver takes IT/LS"),
     (["--task", "chest_push", "--agent", "ddpg", "--substeps", "0"], "--substeps must be >= 1"),
+    (["--task", "chest_push", "--agent", "ddpg", "--finger-shape", "cube"],
+     "unknown --finger-shape 'cube'; valid: capsule, box"),
+    (["--task", "chest_push", "--agent", "ddpg", "--finger-shape", "box", "--finger-pad", "0.0125"],
+     "--finger-pad applies to capsule fingers, not to --finger-shape box"),
+    (["--finger-shape", "box"], "--finger-shape / --solver-loop / --physics-impl apply to the gripper"),
     (["--epochs", "0"], "--epochs must be >= 1"),
     (["--buffer", "0"], "--buffer must be >= 1"),
     (["--seeds", "x"], "invalid int value"),
@@ -90,6 +95,7 @@ def test_bad_input(capsys, argv, match):
     (["uof", "--substeps", "0"], "--substeps must be >= 1"),
     (["uof", "--finger-kp", "0"], "--finger-kp must be > 0"),
     (["uof", "--finger-pad", "0.05"], "--finger-pad must be in [0, 0.03]"),
+    (["uof", "--finger-shape", "sphere"], "valid: capsule, box"),
     (["hac", "--solver", "2"], "--solver takes IT/LS"),
     (["uof", "--solver-loop", "scan"], "valid: while, fixed"),
 ])
@@ -163,6 +169,8 @@ def test_physics_options_reach_the_env_and_its_saved_config():
     """--substeps keeps the 0.04 s control period; eval.py rebuilds the same scene from config."""
     import dataclasses
 
+    import mujoco
+
     import envs_mjx
 
     args = train.build_parser().parse_args(["--task", "block_stack", "--agent", "sac",
@@ -178,11 +186,24 @@ def test_physics_options_reach_the_env_and_its_saved_config():
     assert cli.saved_task_config("block_stack", saved).scene == sc
     assert eval_cli.run_env({**config, "env": saved}).scene == sc
     assert "physics" not in train.validate(train.build_parser().parse_args([]))
+    # --finger-shape box: the authors' finger boxes (the A2 tasks' capsule pads dropped)
+    config = train.validate(train.build_parser().parse_args(
+        ["--task", "chest_pick_and_place", "--agent", "ddpg", "--finger-shape", "box"]))
+    assert config["physics"] == {"substeps": None, "solver": None, "impl": "jax",
+                                 "finger_shape": "box"}
+    box = train.make_env(config)
+    assert (box.scene.finger_shape, box.scene.finger_pad_dx) == ("box", 0.0)
+    assert box.mj_model.geom_type[box.mj_model.geom("finger_l").id] == mujoco.mjtGeom.mjGEOM_BOX
+    box_saved = json.loads(json.dumps(dataclasses.asdict(box.config)))
+    assert box_saved["scene"]["finger_shape"] == "box"
+    assert cli.saved_task_config("chest_pick_and_place", box_saved).scene == box.scene
+    assert eval_cli.run_env({**config, "env": box_saved}).scene == box.scene
     # a run recorded before a field existed gets the value that reproduces it
-    for field in ("target", "block_inertia_scaling", "finger_pad_dx"):
+    for field in ("target", "block_inertia_scaling", "finger_pad_dx", "finger_shape"):
         del saved["scene"][field]
     old = cli.saved_task_config("block_stack", saved).scene
-    assert (old.target, old.block_inertia_scaling, old.finger_pad_dx) == ("tip", 1.0, 0.0)
+    assert (old.target, old.block_inertia_scaling, old.finger_pad_dx, old.finger_shape) == (
+        "tip", 1.0, 0.0, "capsule")
     chest = cli.saved_task_config("chest_push", {"episode_length": 50})
     assert chest.chest_y_range == 0.15 and chest.scene.target == "tip"
     assert envs_mjx.default_config("chest_push").chest_y_range == 0.0
@@ -534,6 +555,35 @@ def test_mjx_benches_run(tmp_path, capsys):
     assert rec["task"] == "block_stack" and rec["batch"] == 4
     assert rec["env_steps_per_s"] > 0 and rec["raw_mjx_steps_per_s"] > 0
     assert rec["ratio"] == pytest.approx(rec["env_steps_per_s"] / rec["raw_mjx_steps_per_s"], rel=1e-2)
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("cli_benches")
+def test_finger_geometry_bench_runs(tmp_path, capsys):
+    """bench/finger_geometry.py: its input checks (in this process, each refused before any
+    compilation) and one tiny record (box fingers, 2 ChestPickAndPlace episodes): the fields
+    that the GPU run's table reads."""
+    from bench import finger_geometry
+
+    for argv, match in ((["--fingers", "capsule,disc"], "valid: capsule, pads, box"),
+                        (["--tasks", "uof_task1"], "valid: block_stack, chest_push, chest_pick"),
+                        (["--impl", "jax,cuda"], "valid: jax, warp, auto"),
+                        (["--envs", "0"], "--envs must be >= 1")):
+        capsys.readouterr()
+        assert finger_geometry.main(argv) == 2
+        err = capsys.readouterr().err
+        assert match in err and err.count("\n") == 1, err
+    r = subprocess.run([sys.executable, str(ROOT / "bench" / "finger_geometry.py"), "--fingers",
+                        "box", "--envs", "2", "--out", str(tmp_path)], capture_output=True,
+                       text=True, cwd=ROOT, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    (out,) = tmp_path.glob("finger_geometry_cpu_jax.json")
+    (rec,) = json.loads(out.read_text())
+    assert (rec["task"], rec["fingers"], rec["finger_shape"], rec["impl"]) == (
+        "chest_pick_and_place", "box", "box", "jax")
+    assert rec["envs"] == 2 and rec["control_steps"] == 50 and 0 <= rec["solved"] <= 2
+    assert rec["overflowed_worlds"] == 0 and rec["step_wall_ms"] > 0 and rec["commit"]
+    assert rec["step_wall_ms"] == pytest.approx(1e3 * rec["batch_wall_s"] / 50, rel=1e-2)
 
 
 def test_eval_draws_one_panel_per_run(tmp_path, capsys):

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 from mujoco import mjx
@@ -44,6 +45,26 @@ def test_physics_capacity_bounds_every_contact_mjx_can_make(task):
     d = mjx.make_data(env.sys)
     assert contacts >= d._impl.contact.dist.shape[0] > 0
     assert rows >= d._impl.efc_J.shape[0] > 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", GRIPPER_TASKS)
+def test_physics_capacity_bounds_every_contact_mjx_can_make_with_box_fingers(task):
+    """The same with the authors' box fingers (``SceneConfig.finger_shape="box"``): a finger on
+    a block is a box–box pair, 8 contacts in the bound (MuJoCo Warp's most) where MJX-JAX keeps
+    4 slots, so the bound grows with the boxes and still covers MJX-JAX's slots and rows."""
+    base = envs_mjx.default_config(task).scene
+    env = envs_mjx.make(task, scene=scene.with_physics(base, finger_shape="box"))
+    capsule = envs_mjx.make(task, scene=scene.with_physics(base, finger_pad_dx=0.0))
+    contacts, rows = scene.physics_capacity(env.mj_model)
+    d = mjx.make_data(env.sys)
+    assert contacts >= d._impl.contact.dist.shape[0] > 0
+    assert rows >= d._impl.efc_J.shape[0] > 0
+    # each finger–block pair: 8 contacts instead of the capsule's 2
+    m = env.mj_model
+    blocks = sum(m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX and m.geom_contype[g] == scene.OBJECT
+                 for g in range(m.ngeom))
+    assert contacts - scene.physics_capacity(capsule.mj_model)[0] >= 2 * blocks * (8 - 2)
 
 
 def test_warp_capacity_bits_leave_out_the_iteration_caps():
