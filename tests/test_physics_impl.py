@@ -140,6 +140,33 @@ def test_warp_overflow_is_detected_and_faults_the_world():
     assert not over.any() and not fault.any()
 
 
+@pytest.mark.slow
+@pytest.mark.skipif(not scene.warp_available(), reason="needs warp-lang")
+def test_warp_box_fingers_fit_the_contact_pool():
+    """Under MuJoCo Warp with the authors' box fingers, the contact pool sized for exactly the
+    batch (:func:`scene.physics_capacity` × worlds) holds every contact of a scripted
+    ChestPickAndPlace episode (its box–box pairs go through its convex multi-contact, at most
+    4 each), and the scripted controller still solves it."""
+    n = 2
+    base = envs_mjx.default_config("chest_pick_and_place").scene
+    box = dataclasses.replace(scene.with_physics(base, finger_shape="box"), impl="warp", worlds=n)
+    env = envs_mjx.make("chest_pick_and_place", scene=box)
+
+    @jax.jit
+    def run(keys):
+        def body(s, _):
+            s = jax.vmap(env.step)(s, jax.vmap(env.scripted_action)(s))
+            hit = env.goal_achieved(s.obs["achieved_goal"], jax.vmap(env.final_goal)(s))
+            nacon = s.pipeline_state._impl.nacon[0]            # the batch's, shared by the worlds
+            return s, (jax.vmap(env.physics_overflow)(s), hit, nacon)
+        s0 = jax.vmap(env.reset)(keys)
+        return jax.lax.scan(body, s0, None, length=env.episode_length)[1]
+
+    over, hit, nacon = (np.asarray(x) for x in run(jax.random.split(jax.random.PRNGKey(0), n)))
+    assert not over.any() and hit.any(axis=0).all(), (over.any(axis=0), hit.any(axis=0))
+    assert 0 < nacon.max() <= env.naconmax, (nacon.max(), env.naconmax)
+
+
 def test_resume_refuses_an_agent_trained_under_other_settings(capsys):
     recorded = {"hidden": [64, 128, 64], "normalize": True}
     with pytest.raises(SystemExit) as e:
