@@ -240,8 +240,8 @@ def test_finger_shape_box_builds_the_authors_finger_boxes():
     for f in ("finger_l", "finger_r"):
         d.qpos[box.jnt_qposadr[box.joint(f).id]] = 0.012
     mujoco.mj_kinematics(box, d)
-    faces = [d.geom_xpos[box.geom(f).id, 1] - s * 0.005 for f, s in (("finger_l", 1), ("finger_r", -1))]
-    assert abs(faces[0] - faces[1] - 0.024) < 1e-9
+    left, right = (d.geom_xpos[box.geom(f).id, 1] for f in ("finger_l", "finger_r"))
+    assert abs((left - 0.005) - (right + 0.005) - 0.024) < 1e-9
     with pytest.raises(ValueError, match="finger_shape must be one of capsule, box"):
         dataclasses.replace(base, finger_shape="sphere")
     with pytest.raises(ValueError, match="finger_pad_dx applies to capsule fingers"):

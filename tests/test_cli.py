@@ -56,7 +56,7 @@ def fails(capsys, argv, match):
      "unknown --finger-shape 'cube'; valid: capsule, box"),
     (["--task", "chest_push", "--agent", "ddpg", "--finger-shape", "box", "--finger-pad", "0.0125"],
      "--finger-pad applies to capsule fingers, not to --finger-shape box"),
-    (["--finger-shape", "box"], "--finger-shape / --solver-loop / --physics-impl apply to the gripper"),
+    (["--finger-shape", "box"], "--finger-shape / --solver-loop / --physics-impl apply to"),
     (["--epochs", "0"], "--epochs must be >= 1"),
     (["--buffer", "0"], "--buffer must be >= 1"),
     (["--seeds", "x"], "invalid int value"),

@@ -51,8 +51,8 @@ def test_physics_capacity_bounds_every_contact_mjx_can_make(task):
 @pytest.mark.parametrize("task", GRIPPER_TASKS)
 def test_physics_capacity_bounds_every_contact_mjx_can_make_with_box_fingers(task):
     """The same with the authors' box fingers (``SceneConfig.finger_shape="box"``): a finger on
-    a block is a box–box pair, 8 contacts in the bound (MuJoCo Warp's most) where MJX-JAX keeps
-    4 slots, so the bound grows with the boxes and still covers MJX-JAX's slots and rows."""
+    a block is a box–box pair, 8 contacts in the bound where MJX-JAX keeps 4 slots, so the
+    bound grows with the boxes and still covers MJX-JAX's slots and rows."""
     base = envs_mjx.default_config(task).scene
     env = envs_mjx.make(task, scene=scene.with_physics(base, finger_shape="box"))
     capsule = envs_mjx.make(task, scene=scene.with_physics(base, finger_pad_dx=0.0))

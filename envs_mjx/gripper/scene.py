@@ -147,9 +147,9 @@ class SceneConfig:
     centre and the finger width is pad to pad — with its centre 0.025 m above the tip as in the
     URDF (:data:`FINGER_BOX_Z`: from 0.015 m below the tip to 0.065 m above it); mass 0.02 kg,
     contype / conaffinity and friction as the capsule's. A finger on a block is then a box–box
-    contact (MJX-JAX: 4 contact slots per pair, MuJoCo Warp: up to 8, :func:`physics_capacity`;
-    the cost: ``bench/finger_geometry.py``). GAM's grasp checks
-    (``mjxa2/gam/grasp_sampler.py``) assume the capsule"""
+    contact (at most 4 contacts per pair in MJX-JAX and in MuJoCo Warp's default convex
+    multi-contact; :func:`physics_capacity` counts 8; the cost: ``bench/finger_geometry.py``).
+    GAM's grasp checks (``mjxa2/gam/grasp_sampler.py``) assume the capsule"""
     solver_loop: str = "while"
     """``while``: MJX's solver loop (data-dependent, its predicate read on the host each iteration
     on a GPU); ``fixed``: the same iterations as a loop of known trip count, the same result
@@ -223,9 +223,10 @@ def physics_capacity(m: mujoco.MjModel) -> tuple[int, int]:
     """(contacts, constraint rows) one world of ``m`` can need at most: every geom pair that
     may collide (contype/conaffinity, not within one body, not parent–child unless the parent
     is the world) at the most contacts its types make (:data:`_PAIR_CONTACTS`, 8 for others;
-    box–box — ``finger_shape="box"`` fingers on a block — 8, MuJoCo's and MuJoCo Warp's most,
-    where MJX-JAX keeps 4), each contact ``2 (condim − 1)`` pyramidal rows (1 for condim 1),
-    plus the equality and joint-limit rows. MuJoCo Warp's ``naconmax`` is the first times the worlds of a call, its
+    box–box — ``finger_shape="box"`` fingers on a block — 8, the most of MuJoCo's and of MuJoCo
+    Warp's primitive box–box, where MJX-JAX and MuJoCo Warp's default convex multi-contact keep
+    4), each contact ``2 (condim − 1)`` pyramidal rows (1 for condim 1), plus the equality and
+    joint-limit rows. MuJoCo Warp's ``naconmax`` is the first times the worlds of a call, its
     ``njmax`` the second: an upper bound, so a contact can never be dropped for room."""
     names = {int(v): k.removeprefix("mjGEOM_").lower()
              for k, v in mujoco.mjtGeom.__members__.items()}
