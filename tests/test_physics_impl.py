@@ -11,6 +11,7 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 from mujoco import mjx
@@ -44,6 +45,26 @@ def test_physics_capacity_bounds_every_contact_mjx_can_make(task):
     d = mjx.make_data(env.sys)
     assert contacts >= d._impl.contact.dist.shape[0] > 0
     assert rows >= d._impl.efc_J.shape[0] > 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", GRIPPER_TASKS)
+def test_physics_capacity_bounds_every_contact_mjx_can_make_with_box_fingers(task):
+    """The same with the authors' box fingers (``SceneConfig.finger_shape="box"``): a finger on
+    a block is a box–box pair, 8 contacts in the bound where MJX-JAX keeps 4 slots, so the
+    bound grows with the boxes and still covers MJX-JAX's slots and rows."""
+    base = envs_mjx.default_config(task).scene
+    env = envs_mjx.make(task, scene=scene.with_physics(base, finger_shape="box"))
+    capsule = envs_mjx.make(task, scene=scene.with_physics(base, finger_pad_dx=0.0))
+    contacts, rows = scene.physics_capacity(env.mj_model)
+    d = mjx.make_data(env.sys)
+    assert contacts >= d._impl.contact.dist.shape[0] > 0
+    assert rows >= d._impl.efc_J.shape[0] > 0
+    # each finger–block pair: 8 contacts instead of the capsule's 2
+    m = env.mj_model
+    blocks = sum(m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX and m.geom_contype[g] == scene.OBJECT
+                 for g in range(m.ngeom))
+    assert contacts - scene.physics_capacity(capsule.mj_model)[0] >= 2 * blocks * (8 - 2)
 
 
 def test_warp_capacity_bits_leave_out_the_iteration_caps():
@@ -117,6 +138,33 @@ def test_warp_overflow_is_detected_and_faults_the_world():
     assert over.any() and np.all(fault[over])
     over, fault = overflows(8)
     assert not over.any() and not fault.any()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not scene.warp_available(), reason="needs warp-lang")
+def test_warp_box_fingers_fit_the_contact_pool():
+    """Under MuJoCo Warp with the authors' box fingers, the contact pool sized for exactly the
+    batch (:func:`scene.physics_capacity` × worlds) holds every contact of a scripted
+    ChestPickAndPlace episode (its box–box pairs go through its convex multi-contact, at most
+    4 each), and the scripted controller still solves it."""
+    n = 2
+    base = envs_mjx.default_config("chest_pick_and_place").scene
+    box = dataclasses.replace(scene.with_physics(base, finger_shape="box"), impl="warp", worlds=n)
+    env = envs_mjx.make("chest_pick_and_place", scene=box)
+
+    @jax.jit
+    def run(keys):
+        def body(s, _):
+            s = jax.vmap(env.step)(s, jax.vmap(env.scripted_action)(s))
+            hit = env.goal_achieved(s.obs["achieved_goal"], jax.vmap(env.final_goal)(s))
+            nacon = s.pipeline_state._impl.nacon[0]            # the batch's, shared by the worlds
+            return s, (jax.vmap(env.physics_overflow)(s), hit, nacon)
+        s0 = jax.vmap(env.reset)(keys)
+        return jax.lax.scan(body, s0, None, length=env.episode_length)[1]
+
+    over, hit, nacon = (np.asarray(x) for x in run(jax.random.split(jax.random.PRNGKey(0), n)))
+    assert not over.any() and hit.any(axis=0).all(), (over.any(axis=0), hit.any(axis=0))
+    assert 0 < nacon.max() <= env.naconmax, (nacon.max(), env.naconmax)
 
 
 def test_resume_refuses_an_agent_trained_under_other_settings(capsys):
