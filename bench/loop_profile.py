@@ -16,11 +16,13 @@ first, then timed (best of 3):
   whole state on top of ``env_step``;
 * ``epoch_1_cycles`` / ``epoch_2_cycles``: the loop's epoch program with 1 and 2 cycles; their
   difference ``cycle_s`` is one whole cycle (rollout, HER rows into the buffer, the normaliser,
-  the 640 updates), and ``cycle_s`` − ``rollout`` the updates with the buffer's work.
+  the 640 updates), and ``cycle_s`` − ``rollout`` the updates with the buffer's work. These two
+  programs return the cycles' losses only, so XLA leaves out the epoch's tests: neither
+  includes them.
 
 The differences between rows say what each layer costs per control step. ``--trace DIR`` also
-records a ``jax.profiler`` trace of one ``rollout`` and one ``epoch_2_cycles`` call (in DIR/<name>)
-and adds, for each, the device time summed per kernel name (the 25 largest) and per kind of
+records a ``jax.profiler`` trace of one call of each program (in DIR/<name>) and adds, for
+each, the device time summed per kernel name (the 40 largest) and per kind of
 kernel (MuJoCo Warp's, matrix products, copies, XLA's own), the kernel count, and the device's
 busy time against the traced span (a gap there is launch and host latency, not compute).
 Writes ``loop_profile_<task>_<agent>_<seeds>seeds_<impl>_<card>.json``.
@@ -92,7 +94,7 @@ def programs(env, agent, cfg: loop.RunConfig, seeds: int):
     progs = {"physics": (physics, (states.pipeline_state,)),
              "env_step": (env_step, (states, actions)),
              "rollout": (roll, roll_args)}
-    for n in (1, 2):   # one cycle = the difference of the two (each ends with the same tests)
+    for n in (1, 2):   # one cycle = the difference of the two (their tests are not computed)
         _, epoch = loop.make_train(env, agent, dataclasses.replace(cfg, cycles=n))
         progs[f"epoch_{n}_cycles"] = (jax.jit(jax.vmap(lambda t, f=epoch: f(t)[1]["loss"])),
                                       (ts,))
@@ -111,7 +113,7 @@ def kernel_kind(name: str) -> str:
     return next((k for k, keys in KERNEL_KINDS if any(x in low for x in keys)), "xla")
 
 
-def device_time(trace_dir: Path, top: int = 25) -> dict:
+def device_time(trace_dir: Path, top: int = 40) -> dict:
     """Summed device time per kernel name of a Perfetto trace written by ``jax.profiler``."""
     files = sorted(trace_dir.rglob("*.trace.json.gz"))
     if not files:
@@ -190,7 +192,7 @@ def main(argv=None) -> int:
     result["updates_and_buffer_s"] = round(result["cycle_s"] - rows["rollout"], 4)
     if a.trace:
         result["trace"] = {}
-        for name in ("rollout", "epoch_2_cycles"):
+        for name in progs:
             fn, args = progs[name]
             trace_dir = Path(a.trace) / name
             with jax.profiler.trace(str(trace_dir), create_perfetto_trace=True):
