@@ -92,17 +92,18 @@ def test_variants_are_member_leaves(setup):
     """vanilla / ad / adae in one program: vanilla has η = 0 and the decaying ε, adae the
     adaptive ε of Eq. 4.8 (1.0 for unsolved subgoals at the start)."""
     _, _, init, epoch, _ = setup
-    ms = sweep.members([0], {"variant": ["vanilla", "ad", "adae"]},
-                       {"eta": 0.75, "tau_s": 0.3, "lr": 1e-3})
-    keys, hp = sweep.member_inputs(ms)
+    base = {"eta": 0.75, "tau_s": 0.3, "lr": 1e-3}
+    _, hp = sweep.member_inputs(sweep.members([0], {"variant": ["vanilla", "ad", "adae"]}, base))
     np.testing.assert_array_equal(hp.eta, [0.0, 0.75, 0.75])
     np.testing.assert_array_equal(hp.adaptive, [0.0, 0.0, 1.0])
+    # the epoch runs vanilla and adae: two members, the program the other tests compiled
+    keys, hp = sweep.member_inputs(sweep.members([0], {"variant": ["vanilla", "adae"]}, base))
     ts, m = epoch(init(keys, hp))
     eps = np.asarray(m["exploration"])
     steps = float(np.asarray(ts.env_steps)[0])
     np.testing.assert_allclose(eps[0], 0.05 + 0.95 * np.exp(-steps / 5e5), rtol=1e-5)
-    S = np.asarray(m["S"])[2]
-    np.testing.assert_allclose(eps[2], 0.05 + 0.95 * (1 - S), rtol=1e-5)
+    S = np.asarray(m["S"])[1]
+    np.testing.assert_allclose(eps[1], 0.05 + 0.95 * (1 - S), rtol=1e-5)
 
 
 @pytest.mark.slow
