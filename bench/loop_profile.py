@@ -34,6 +34,7 @@ import argparse
 import dataclasses
 import gzip
 import json
+import os
 import sys
 import time
 from collections import defaultdict
@@ -187,6 +188,7 @@ def main(argv=None) -> int:
               "solver": [env.scene.iterations, env.scene.ls_iterations], "impl": impl,
               "updates_per_cycle": cfg.updates_per_cycle, "device": jax.devices()[0].device_kind,
               "jax": jax.__version__, "commit": commit(), "date": time.strftime("%Y-%m-%d"),
+              "xla_flags": os.environ.get("XLA_FLAGS", ""),
               "seconds": rows, "overflowed_worlds": overflows, "ms_per_control_step": per_step,
               "cycle_s": round(rows["epoch_2_cycles"] - rows["epoch_1_cycles"], 4)}
     result["updates_and_buffer_s"] = round(result["cycle_s"] - rows["rollout"], 4)

@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -116,6 +117,7 @@ def main(argv=None) -> int:
               "substeps": env.scene.substeps, "timestep": env.scene.timestep,
               "solver": [env.scene.iterations, env.scene.ls_iterations],
               "solver_loop": env.scene.solver_loop, "impl": impl, "commit": commit(),
+              "xla_flags": os.environ.get("XLA_FLAGS", ""),
               "loop": []}
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
