@@ -173,37 +173,39 @@ def grasp_probe(env):
     (b) per x offset of ``OFFSETS``, block 0 grasped with the tip that far off its centre
     (closed 3 steps, finger action −1), lifted 4 steps at z action 1 and held 3 steps (the tip
     catches up with its target): the block's rise (m) and its largest rotation (degrees) along
-    the lift, then the tip's drop (m) over 10 more zero-motion steps holding it."""
+    the lift, then the tip's drop (m) over 10 more zero-motion steps holding it. (a) and (b)
+    are rows of one batch stepped by one scan of ``env.step`` (one copy of the physics in the
+    program: a fifth of the compile of a loop per phase)."""
     qa = env.free_joint("block0")[0]
     ga = env.gripper_qpos
-    tip = lambda s: s.pipeline_state.qpos[ga:ga + 3]
-    steps = lambda s, a, n: jax.lax.fori_loop(0, n, lambda i, s: env.step(s, a), s)
-
-    def grasp(s0, dx):
-        b = s0.pipeline_state.qpos[qa:qa + 3]
-        qpos = s0.pipeline_state.qpos.at[ga:ga + 3].set(b + jnp.array([dx, 0.0, 0.0]))
-        s = steps(s0.replace(pipeline_state=env.physics_reset(qpos)),
-                  jnp.array([0.0, 0.0, 0.0, -1.0]), 3)
-
-        def lift(s, _):
-            s = env.step(s, jnp.array([0.0, 0.0, 1.0, -1.0]))
-            w = s.pipeline_state.qpos[qa + 3]
-            return s, 2 * jnp.degrees(jnp.arccos(jnp.clip(jnp.abs(w), 0.0, 1.0)))
-        s, turn = jax.lax.scan(lift, s, None, length=4)
-        s = steps(s, jnp.array([0.0, 0.0, 0.0, -1.0]), 3)
-        rise = s.pipeline_state.qpos[qa + 2] - b[2]
-        z = tip(s)[2]
-        held_drop = z - tip(steps(s, jnp.array([0.0, 0.0, 0.0, -1.0]), 10))[2]
-        return rise, turn.max(), held_drop
+    T, K = 50, len(OFFSETS)
+    hold, lift = jnp.array([0.0, 0.0, 0.0, -1.0]), jnp.array([0.0, 0.0, 1.0, -1.0])
+    schedule = jnp.concatenate([jnp.tile(hold, (3, 1)), jnp.tile(lift, (4, 1)),
+                                jnp.tile(hold, (T - 7, 1))])            # close, lift, hold
+    actions = jnp.concatenate([jnp.zeros((T, 1, 4)), jnp.tile(schedule[:, None], (1, K, 1))], 1)
 
     @jax.jit
     def run(key):
         s0 = env.reset(key)
-        free_drop = tip(s0)[2] - tip(steps(s0, jnp.zeros(4), 50))[2]
-        return free_drop, jax.vmap(grasp, (None, 0))(s0, jnp.array(OFFSETS))
+        b = s0.pipeline_state.qpos[qa:qa + 3]
 
-    free_drop, (rise, turn, held_drop) = jax.tree.map(np.asarray, run(jax.random.PRNGKey(3)))
-    return {"free_drop": float(free_drop), "rise": rise, "turn": turn, "held_drop": held_drop}
+        def grasped(dx):
+            qpos = s0.pipeline_state.qpos.at[ga:ga + 3].set(b + jnp.array([dx, 0.0, 0.0]))
+            return s0.replace(pipeline_state=env.physics_reset(qpos))
+        rows = jax.tree.map(lambda x, g: jnp.concatenate([x[None], g]), s0,
+                            jax.vmap(grasped)(jnp.array(OFFSETS)))
+
+        def body(s, a):
+            s = jax.vmap(env.step)(s, a)
+            q = s.pipeline_state.qpos
+            return s, (q[:, qa + 2], q[:, qa + 3], q[:, ga + 2])
+        _, (block_z, block_w, tip_z) = jax.lax.scan(body, rows, actions)
+        return b, rows.pipeline_state.qpos[:, ga + 2], block_z, block_w, tip_z
+
+    b, tip0, block_z, block_w, tip_z = jax.tree.map(np.asarray, run(jax.random.PRNGKey(3)))
+    turn = 2 * np.degrees(np.arccos(np.clip(np.abs(block_w[3:7, 1:]), 0.0, 1.0))).max(0)
+    return {"free_drop": float(tip0[0] - tip_z[T - 1, 0]), "rise": block_z[9, 1:] - b[2],
+            "turn": turn, "held_drop": tip_z[9, 1:] - tip_z[19, 1:]}
 
 
 @pytest.fixture(scope="module")
