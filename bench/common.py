@@ -72,9 +72,11 @@ def commit() -> str:
         return "unknown"
 
 
-def with_impl(env_cfg_scene, impl: str, worlds: int):
-    """A task's scene config on physics ``impl`` (jax | warp | auto), sized for ``worlds``."""
+def with_impl(env_cfg_scene, impl: str, worlds: int, jacobian: str = "auto"):
+    """A task's scene config on physics ``impl`` (jax | warp | auto), sized for ``worlds``, with
+    the Jacobian layout ``jacobian`` (``SceneConfig.jacobian``: auto | dense | sparse)."""
     import dataclasses
 
     from envs_mjx.gripper import scene
-    return dataclasses.replace(env_cfg_scene, impl=scene.resolve_impl(impl), worlds=worlds)
+    return dataclasses.replace(env_cfg_scene, impl=scene.resolve_impl(impl), worlds=worlds,
+                               jacobian=jacobian)

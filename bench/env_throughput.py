@@ -2,7 +2,7 @@
 
     python bench/env_throughput.py [--tasks block_stack,chest_push,chest_pick_and_place]
                                    [--envs 1024,4096,16384] [--steps 20] [--out bench/results]
-                                   [--impl jax,warp]
+                                   [--impl jax,warp] [--jacobian auto,sparse]
 
 For each task and batch: control steps/s of the vmapped ``env.step`` (mocap interpolation,
 finger targets, observation, goal, reward) and, for the same model, the same substeps and the
@@ -15,6 +15,7 @@ that neither side pays for the RNG), and are timed after compilation, best of 3.
 sized for the batch, :func:`envs_mjx.gripper.scene.physics_capacity`); every record names its ``impl``,
 the commit, and ``overflowed_worlds`` — worlds whose physics ran out of contact room in either
 run (a record with any is no measurement: the physics dropped contacts; the run then fails).
+``--jacobian``: the Jacobian layouts to time (``SceneConfig.jacobian``), recorded as ``jacobian``.
 Writes ``env_throughput_<card>.json``: a list of records.
 """
 
@@ -72,6 +73,7 @@ def measure(env, n: int, steps: int) -> dict:
     over_raw = int(run_raw(states.pipeline_state, actions)[1])
     env_rate, raw_rate = n * steps / t_env, n * steps / t_raw
     return {"task": env.__class__.__name__, "batch": n, "substeps": n_sub, "impl": env.scene.impl,
+            "jacobian": env.scene.jacobian,
             "overflowed_worlds": over_env + over_raw,
             "timestep": env.scene.timestep, "control_steps": steps,
             "env_steps_per_s": round(env_rate, 1), "raw_mjx_steps_per_s": round(raw_rate, 1),
@@ -87,7 +89,14 @@ def main(argv=None) -> int:
     p.add_argument("--smoke", action="store_true", help="tiny CPU run (tests)")
     p.add_argument("--impl", default="jax", help="physics implementations, comma-separated: "
                                                  "jax, warp, auto")
+    p.add_argument("--jacobian", default="auto", help="Jacobian layouts, comma-separated: "
+                                                      "auto, dense, sparse (SceneConfig.jacobian)")
     a = p.parse_args(argv)
+    jacobians = a.jacobian.split(",")
+    if any(j not in scene.JACOBIANS for j in jacobians):
+        print(f"unknown --jacobian {a.jacobian!r}; valid: {', '.join(scene.JACOBIANS)}",
+              file=sys.stderr)
+        return 2
     impls = a.impl.split(",")
     if any(i not in scene.IMPLS for i in impls):
         print(f"unknown --impl {a.impl!r}; valid: {', '.join(scene.IMPLS)}", file=sys.stderr)
@@ -108,15 +117,16 @@ def main(argv=None) -> int:
     for task in tasks:
         for n in sizes:
             for impl in impls:
-                env = envs_mjx.make(task, scene=with_impl(envs_mjx.default_config(task).scene,
-                                                          impl, n))
-                r = measure(env, n, steps)
-                r.update(task=task, device=jax.devices()[0].device_kind, jax=jax.__version__,
-                         commit=commit())
-                records.append(r)
-                overflowed += r["overflowed_worlds"]
-                print(json.dumps(r), flush=True)
-                path.write_text(json.dumps(records, indent=1))   # partial results survive a timeout
+                for jac in jacobians:
+                    env = envs_mjx.make(task, scene=with_impl(
+                        envs_mjx.default_config(task).scene, impl, n, jac))
+                    r = measure(env, n, steps)
+                    r.update(task=task, device=jax.devices()[0].device_kind, jax=jax.__version__,
+                             commit=commit())
+                    records.append(r)
+                    overflowed += r["overflowed_worlds"]
+                    print(json.dumps(r), flush=True)
+                    path.write_text(json.dumps(records, indent=1))   # partial results survive a timeout
     print(f"wrote {path}")
     if overflowed:
         print(f"error: {overflowed} worlds ran out of contact room: those records measure "

@@ -1,7 +1,8 @@
 """Where one A2 training cycle's time goes, on the device that runs it.
 
     python bench/loop_profile.py [--task block_stack] [--agent sac] [--seeds 15]
-                                 [--impl jax|warp|auto] [--trace DIR] [--out bench/results]
+                                 [--impl jax|warp|auto] [--jacobian auto|dense|sparse]
+                                 [--trace DIR] [--out bench/results]
 
 One cycle of the thesis schedule (16 episodes of T steps per member, 640 updates) for
 ``--seeds`` members in one program, split into programs that each time one piece, compiled
@@ -152,11 +153,14 @@ def main(argv=None) -> int:
     p.add_argument("--agent", default="sac")
     p.add_argument("--seeds", type=int, default=15)
     p.add_argument("--impl", default="auto", help="physics: jax | warp | auto")
+    p.add_argument("--jacobian", default="auto",
+                   help="Jacobian layout: auto | dense | sparse (SceneConfig.jacobian)")
     p.add_argument("--trace", default=None, metavar="DIR", help="also record a jax.profiler trace")
     p.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
     p.add_argument("--smoke", action="store_true", help="tiny schedule (a check, not a number)")
     a = p.parse_args(argv)
-    err = choice_error("task", a.task, TASKS) or choice_error("agent", a.agent, ("ddpg", "sac"))
+    err = (choice_error("task", a.task, TASKS) or choice_error("agent", a.agent, ("ddpg", "sac"))
+           or choice_error("jacobian", a.jacobian, tuple(scene.JACOBIANS)))
     if err:
         print(err, file=sys.stderr)
         return 2
@@ -172,7 +176,7 @@ def main(argv=None) -> int:
     env = envs_mjx.make(a.task, **small)
     worlds = cli.physics_worlds({"members": [None] * a.seeds, "run": dataclasses.asdict(cfg)},
                                 env.num_subgoals)
-    env = envs_mjx.make(a.task, scene=with_impl(physics, impl, worlds), **small)
+    env = envs_mjx.make(a.task, scene=with_impl(physics, impl, worlds, a.jacobian), **small)
     agent = agents.make(a.agent, env)
     progs = programs(env, agent, cfg, a.seeds)
     T = env.episode_length
@@ -188,7 +192,7 @@ def main(argv=None) -> int:
               "solver": [env.scene.iterations, env.scene.ls_iterations], "impl": impl,
               "updates_per_cycle": cfg.updates_per_cycle, "device": jax.devices()[0].device_kind,
               "jax": jax.__version__, "commit": commit(), "date": time.strftime("%Y-%m-%d"),
-              "xla_flags": os.environ.get("XLA_FLAGS", ""),
+              "xla_flags": os.environ.get("XLA_FLAGS", ""), "jacobian": env.scene.jacobian,
               "seconds": rows, "overflowed_worlds": overflows, "ms_per_control_step": per_step,
               "cycle_s": round(rows["epoch_2_cycles"] - rows["epoch_1_cycles"], 4)}
     result["updates_and_buffer_s"] = round(result["cycle_s"] - rows["rollout"], 4)
@@ -204,7 +208,8 @@ def main(argv=None) -> int:
             result["trace"][name] = dict(device_time(trace_dir), traced_wall_s=round(wall, 4))
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / f"loop_profile_{a.task}_{a.agent}_{a.seeds}seeds_{impl}_{card_name()}.json"
+    jac = f"_jac-{a.jacobian}" if a.jacobian != "auto" else ""
+    path = out / f"loop_profile_{a.task}_{a.agent}_{a.seeds}seeds_{impl}{jac}_{card_name()}.json"
     path.write_text(json.dumps(result, indent=1) + "\n")
     print(json.dumps({k: v for k, v in result.items() if k != "trace"}))
     print(f"wrote {path}")

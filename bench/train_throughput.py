@@ -5,6 +5,7 @@ split, GPU memory and compile time for several seed counts in one program.
                                      [--cycles 10] [--out bench/results]
                                      [--substeps N] [--solver IT/LS] [--no-split]
                                      [--no-presample] [--impl jax|warp|auto]
+                                     [--jacobian auto|dense|sparse]
 
 Each seed count runs the thesis schedule's epoch shape (16 episodes per cycle, 640 updates per
 cycle, 30 + 30 test episodes, buffer 1e6 per seed) with ``--cycles`` cycles per call instead of
@@ -88,6 +89,8 @@ def main(argv=None) -> int:
     p.add_argument("--no-presample", action="store_true",
                    help="draw each update's mini-batch inside the update scan (RunConfig.presample)")
     p.add_argument("--impl", default="jax", help="physics: jax | warp | auto")
+    p.add_argument("--jacobian", default="auto",
+                   help="Jacobian layout: auto | dense | sparse (SceneConfig.jacobian)")
     a = p.parse_args(argv)
     err = choice_error("task", a.task, THESIS_EPOCHS) or choice_error("agent", a.agent, ("ddpg", "sac"))
     if err:
@@ -96,8 +99,9 @@ def main(argv=None) -> int:
     from envs_mjx.gripper import scene
     try:
         solver = None if a.solver is None else scene.parse_solver(a.solver)
-        physics = scene.with_physics(envs_mjx.default_config(a.task).scene, a.substeps, solver,
-                                     solver_loop=a.solver_loop)
+        physics = dataclasses.replace(
+            scene.with_physics(envs_mjx.default_config(a.task).scene, a.substeps, solver,
+                               solver_loop=a.solver_loop), jacobian=a.jacobian)
         impl = scene.resolve_impl(a.impl)
     except ValueError as e:
         print(e, file=sys.stderr)
@@ -117,7 +121,7 @@ def main(argv=None) -> int:
               "substeps": env.scene.substeps, "timestep": env.scene.timestep,
               "solver": [env.scene.iterations, env.scene.ls_iterations],
               "solver_loop": env.scene.solver_loop, "impl": impl, "commit": commit(),
-              "xla_flags": os.environ.get("XLA_FLAGS", ""),
+              "xla_flags": os.environ.get("XLA_FLAGS", ""), "jacobian": env.scene.jacobian,
               "loop": []}
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -126,12 +130,14 @@ def main(argv=None) -> int:
     tag += "_nopresample" if a.no_presample else ""
     tag += "_fixedloop" if env.scene.solver_loop == "fixed" else ""
     tag += "_warp" if impl == "warp" else ""
+    tag += f"_jac-{a.jacobian}" if a.jacobian != "auto" else ""
     path = out / f"train_throughput_{a.task}_{a.agent}_{card}{tag}.json"
     for s in seeds:
         if impl == "warp":   # the data sized for this program's largest physics batch
             worlds = cli.physics_worlds({"members": [None] * s, "run": dataclasses.asdict(cfg)},
                                         env.num_subgoals)
-            env = envs_mjx.make(a.task, scene=with_impl(physics, impl, worlds), **small)
+            env = envs_mjx.make(a.task, scene=with_impl(physics, impl, worlds, a.jacobian),
+                                **small)
         r = measure(env, agent, cfg, s, THESIS_EPOCHS[a.task], split=not a.no_split)
         result["loop"].append(r)
         print(json.dumps(r), flush=True)

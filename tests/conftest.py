@@ -36,7 +36,7 @@ import pytest  # noqa: E402
 GROUP_SECONDS = {
     "cli_uof": 660, "cli_hac": 350, "cli_benches": 390, "test_uof": 240, "test_reliability": 225,
     "test_cli": 220, "test_gam_pipeline": 190, "test_gam_physics": 160, "test_hooks_warp": 80,
-    "test_gam_cli": 35,
+    "test_gam_cli": 35, "test_physics_impl": 120,
     "render_video": 250, "test_stacking": 180, "test_chest": 220, "test_blocks": 250,
     "test_hook_manip": 150, "test_grasping": 150, "test_hooks": 120, "test_loop": 120,
 }

@@ -176,3 +176,36 @@ def test_resume_refuses_an_agent_trained_under_other_settings(capsys):
     assert e.value.code == 2 and err.count("\n") == 1 and "differs in: init, normalize" in err
     runner.check_agent_config("train.py", Path("run"), recorded,
                            {"hidden": (64, 128, 64), "normalize": True})   # the same: no exit
+
+
+def test_jacobian_layout_option_reaches_the_model():
+    """``SceneConfig.jacobian`` sets MuJoCo's ``opt.jacobian`` (the default leaves MuJoCo's
+    own ``auto``); a bad value names the valid ones."""
+    default = envs_mjx.default_config("block_stack").scene
+    assert envs_mjx.make("block_stack").mj_model.opt.jacobian == mujoco.mjtJacobian.mjJAC_AUTO
+    sparse = envs_mjx.make("block_stack", scene=dataclasses.replace(default, jacobian="sparse"))
+    assert sparse.mj_model.opt.jacobian == mujoco.mjtJacobian.mjJAC_SPARSE
+    with pytest.raises(ValueError, match="valid|one of auto, dense, sparse"):
+        dataclasses.replace(default, jacobian="banded")
+
+
+@pytest.mark.slow
+def test_sparse_jacobian_gives_the_dense_physics():
+    """The sparse layout steps the same physics as the dense one (MJX-JAX, float rounding):
+    the scripted BlockStack controller for 12 control steps from the same reset states, where
+    the gripper moves, grasps and touches the block."""
+    default = envs_mjx.default_config("block_stack").scene
+    runs = []
+    for jac in ("dense", "sparse"):
+        env = envs_mjx.make("block_stack", scene=dataclasses.replace(default, jacobian=jac))
+
+        @jax.jit
+        def run(key, env=env):
+            s = jax.vmap(env.reset)(jax.random.split(key, 2))
+            body = lambda s, _: (jax.vmap(env.step)(s, jax.vmap(env.scripted_action)(s)), None)
+            return jax.lax.scan(body, s, None, length=12)[0].pipeline_state.qpos
+        runs.append(np.asarray(run(jax.random.PRNGKey(0))))
+    moved = np.abs(runs[0] - np.asarray(jax.jit(jax.vmap(env.reset))(
+        jax.random.split(jax.random.PRNGKey(0), 2)).pipeline_state.qpos)).max()
+    assert moved > 0.01                                  # the gripper went somewhere
+    np.testing.assert_allclose(runs[1], runs[0], atol=1e-4)

@@ -73,6 +73,9 @@ STATIC, OBJECT, FINGER = 1, 2, 4
 
 SOLVER_LOOPS = ("while", "fixed")
 FINGER_SHAPES = ("capsule", "box")
+#: SceneConfig.jacobian -> MuJoCo's opt.jacobian
+JACOBIANS = {"auto": mujoco.mjtJacobian.mjJAC_AUTO, "dense": mujoco.mjtJacobian.mjJAC_DENSE,
+             "sparse": mujoco.mjtJacobian.mjJAC_SPARSE}
 TARGETS = ("mocap", "tip")
 IMPLS = ("jax", "warp", "auto")
 
@@ -162,8 +165,19 @@ class SceneConfig:
     """(warp) worlds in the largest batch one physics call steps — every vmapped axis
     flattened, e.g. members × envs: MuJoCo Warp allocates contacts for the whole batch
     (``naconmax``), so it must be known when the data is made (:func:`physics_capacity`)"""
+    jacobian: str = "auto"
+    """the layout of the constraint Jacobian and the mass matrix (MuJoCo's ``opt.jacobian``):
+    ``auto`` — each simulator's own rule (dense for every task here: MJX-JAX below 60 dofs,
+    MuJoCo Warp up to 32), ``dense`` or ``sparse``. The same equations in another layout, so
+    the same physics up to float rounding. Under MuJoCo Warp the dense weld kernel walks every
+    dof of the model in one thread per world — the largest kernel of a BlockStack rollout on
+    an H100 (``bench/results/warp_h100_9fd22d1/``) — and the sparse one only the welded
+    gripper's dofs; ``sparse`` is there to time that (``--jacobian`` of the benches)"""
 
     def __post_init__(self):
+        if self.jacobian not in JACOBIANS:
+            raise ValueError(f"jacobian must be one of {', '.join(JACOBIANS)}, "
+                             f"got {self.jacobian!r}")
         if self.finger_shape not in FINGER_SHAPES:
             raise ValueError(f"finger_shape must be one of {', '.join(FINGER_SHAPES)}, "
                              f"got {self.finger_shape!r}")
@@ -400,6 +414,7 @@ class GripperEnv(GoalEnv):
         self.scene = scene
         xml = scene_xml(self.objects_xml(), scene, self.extra_xml())
         self.mj_model = mujoco.MjModel.from_xml_string(xml)
+        self.mj_model.opt.jacobian = JACOBIANS[scene.jacobian]
         if scene.impl not in ("jax", "warp"):
             raise ValueError(f"scene impl must be jax or warp (resolve auto first: "
                              f"scene.resolve_impl), got {scene.impl!r}")
