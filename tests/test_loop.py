@@ -32,7 +32,10 @@ def setup():
         traces["n"] += 1
         return train_epoch(ts)
 
-    return env, agent, jax.jit(jax.vmap(init)), jax.jit(jax.vmap(counted)), traces
+    # init member by member (lax.map), as loop.vmapped does: batched QR decompositions (the
+    # orthogonal initialisers) in one CPU program can deadlock XLA's CPU runtime
+    init_members = jax.jit(lambda keys, hp: jax.lax.map(lambda a: init(*a), (keys, hp)))
+    return env, agent, init_members, jax.jit(jax.vmap(counted)), traces
 
 
 def members(seeds):
