@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -72,11 +73,23 @@ def commit() -> str:
         return "unknown"
 
 
-def with_impl(env_cfg_scene, impl: str, worlds: int, jacobian: str = "auto"):
+def with_impl(env_cfg_scene, impl: str, worlds: int, jacobian: str | None = None):
     """A task's scene config on physics ``impl`` (jax | warp | auto), sized for ``worlds``, with
-    the Jacobian layout ``jacobian`` (``SceneConfig.jacobian``: auto | dense | sparse)."""
+    the Jacobian layout ``jacobian`` (``SceneConfig.jacobian``: auto | dense | sparse; None:
+    the config's own)."""
     import dataclasses
 
     from envs_mjx.gripper import scene
     return dataclasses.replace(env_cfg_scene, impl=scene.resolve_impl(impl), worlds=worlds,
-                               jacobian=jacobian)
+                               jacobian=jacobian or env_cfg_scene.jacobian)
+
+
+def finish(path, overflowed: int) -> int:
+    """A bench's last words: where its records are, and exit 1 when ``overflowed`` worlds ran
+    out of MuJoCo Warp's contact room (those records measure physics that dropped contacts)."""
+    print(f"wrote {path}")
+    if overflowed:
+        print(f"error: {overflowed} worlds ran out of contact room: those records measure "
+              f"physics that dropped contacts", file=sys.stderr)
+        return 1
+    return 0

@@ -33,7 +33,7 @@ import jax.numpy as jnp  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
 import envs_mjx  # noqa: E402
-from bench.common import best_of, commit, with_impl  # noqa: E402
+from bench.common import best_of, commit, finish, with_impl  # noqa: E402
 from envs_mjx.gripper import scene  # noqa: E402
 
 MJX_TASKS = ("block_stack", "chest_push", "chest_pick_and_place")
@@ -127,12 +127,7 @@ def main(argv=None) -> int:
                     overflowed += r["overflowed_worlds"]
                     print(json.dumps(r), flush=True)
                     path.write_text(json.dumps(records, indent=1))   # partial results survive a timeout
-    print(f"wrote {path}")
-    if overflowed:
-        print(f"error: {overflowed} worlds ran out of contact room: those records measure "
-              f"physics that dropped contacts", file=sys.stderr)
-        return 1
-    return 0
+    return finish(path, overflowed)
 
 
 if __name__ == "__main__":

@@ -31,7 +31,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs_mjx  # noqa: E402
-from bench.common import card_name, choice_error, commit, with_impl  # noqa: E402
+from bench.common import card_name, choice_error, commit, finish, with_impl  # noqa: E402
 from bench.solver_settings import scripted_program  # noqa: E402
 from envs_mjx.gripper import scene  # noqa: E402
 
@@ -105,12 +105,7 @@ def main(argv=None) -> int:
                 overflowed += r["overflowed_worlds"]
                 print(json.dumps(r), flush=True)
                 path.write_text(json.dumps(records, indent=1) + "\n")
-    print(f"wrote {path}")
-    if overflowed:
-        print(f"error: {overflowed} worlds ran out of contact room: those records measure "
-              f"physics that dropped contacts", file=sys.stderr)
-        return 1
-    return 0
+    return finish(path, overflowed)
 
 
 if __name__ == "__main__":

@@ -136,8 +136,7 @@ def main(argv=None) -> int:
         if impl == "warp":   # the data sized for this program's largest physics batch
             worlds = cli.physics_worlds({"members": [None] * s, "run": dataclasses.asdict(cfg)},
                                         env.num_subgoals)
-            env = envs_mjx.make(a.task, scene=with_impl(physics, impl, worlds, a.jacobian),
-                                **small)
+            env = envs_mjx.make(a.task, scene=with_impl(physics, impl, worlds), **small)
         r = measure(env, agent, cfg, s, THESIS_EPOCHS[a.task], split=not a.no_split)
         result["loop"].append(r)
         print(json.dumps(r), flush=True)
